@@ -1,0 +1,309 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Rollouts of time-dependent policies: a scalar reference and the batched fast path.
+
+One rollout step, in order (t_k = k dt):
+  1. commands: the policy theta_j^T phi(t_k) on the driven thrusters, the depth-hold PD law on
+     the other controllable vertical thrusters (they keep the depth planning started at), 0 on
+     the rest; then Gaussian command noise, if any, on every thruster (paper, Sec. IV-C);
+  2. saturation at each thruster's command limits (the driver clips: noise pushing a saturated
+     command further out has no effect, the bias of the paper's Sec. V);
+  3. faults: a stuck rotor follows its stuck command whatever is asked;
+  4. rotor lag: exact zero-order-hold step of the first-order lag;
+  5. thrust f_j = alpha_j sign_j max_thrust_j |s_j| s_j and tau = B f;
+  6. semi-implicit Euler: nu_{k+1} from (M + dt D(nu_k)) nu_{k+1} = M nu_k + dt (tau - C nu_k
+     - g(eta_k)) (damping implicit, see dynamics.velocity_step), then eta_{k+1} from nu_{k+1}
+     (position by R(q_k), quaternion by 1/2 T(q_k) omega, renormalised).
+
+Cost, the paper's eq. (2) with the sum over steps weighted by dt (a Riemann sum, so that J does
+not depend on the step size; with dt = 0.1 s it is the paper's sum scaled by 0.1):
+  J = sum_{k < K} ||p_k - p_d|| dt + w ||v_K - v_d||,  p, v horizontal (x, y) in NED.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.policy import FourierBasis
+from auv_fault_recovery.core.vehicle import VehicleConfig
+
+ROLE_DRIVEN = 0
+ROLE_DEPTH_HOLD = 1
+ROLE_IDLE = 2
+
+
+def initial_state(vehicle: VehicleConfig, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                  velocity=(0.0,) * 6, rotor_speeds=None) -> np.ndarray:
+    """Return a state vector from a position, zyx Euler angles, body velocity and rotor speeds."""
+    n = vehicle.thruster_count
+    rotors = np.zeros(n) if rotor_speeds is None else np.asarray(rotor_speeds, dtype=float)
+    state = np.concatenate([np.asarray(position, dtype=float),
+                            dynamics.euler_to_quaternion(*euler),
+                            np.asarray(velocity, dtype=float), rotors])
+    if state.shape != (dynamics.state_size(n),):
+        raise ValueError(f'state must have {dynamics.state_size(n)} entries, got {state.shape}')
+    return state
+
+
+def horizontal_velocity(state: np.ndarray) -> np.ndarray:
+    """Return the NED (x, y) velocity of one or more states, shape (..., 2)."""
+    state = np.asarray(state)
+    q = state[..., 3:7]
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    u, v, ww = state[..., 7], state[..., 8], state[..., 9]
+    north = (1 - 2 * (y * y + z * z)) * u + 2 * (x * y - z * w) * v + 2 * (x * z + y * w) * ww
+    east = 2 * (x * y + z * w) * u + (1 - 2 * (x * x + z * z)) * v + 2 * (y * z - x * w) * ww
+    return np.stack([north, east], axis=-1)
+
+
+def horizontal_rank(vehicle: VehicleConfig, thrusters) -> int:
+    """Return the rank of the (X, Y, N) rows of B over the given thrusters."""
+    if len(thrusters) == 0:
+        return 0
+    planar = vehicle.thruster_allocation[[0, 1, 5]][:, list(thrusters)]
+    return int(np.linalg.matrix_rank(planar, tol=1e-9))
+
+
+def thruster_forces(vehicle: VehicleConfig, faults: FaultState,
+                    rotor_speeds: np.ndarray) -> np.ndarray:
+    """Return each thruster's thrust (N) at the given rotor speeds, faults applied."""
+    return faults.thrust_gain() * dynamics.thrust_from_rotor_speed(
+        np.asarray(rotor_speeds, dtype=float), vehicle.max_thrust)
+
+
+def saturate(vehicle: VehicleConfig, faults: FaultState, command: np.ndarray) -> np.ndarray:
+    """Return the command the rotors follow: clipped at the limits, stuck rotors stuck."""
+    applied = np.clip(command, vehicle.command_min, vehicle.command_max)
+    stuck = faults.stuck_mask()
+    return np.where(stuck, np.nan_to_num(np.array(faults.stuck_command)), applied)
+
+
+def simulate_step(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
+                  command: np.ndarray, dt: float, current_ned: np.ndarray | None = None,
+                  rotation_out: list | None = None) -> np.ndarray:
+    """Advance one vehicle by one step of `dt` under a (noisy) command; return the new state.
+
+    This is the readable reference of the batched kernel (steps 2-6 of the module docstring).
+    current_ned: optional constant water current (north, east, down) in m/s.
+    """
+    n = vehicle.thruster_count
+    applied = saturate(vehicle, faults, command)
+    rotors = state[dynamics.STATE_ROTOR_OFFSET:]
+    rotors = rotors + dynamics.rotor_lag_gain(dt, vehicle.thruster_time_constant) * \
+        (applied - rotors)
+    tau = vehicle.thruster_allocation @ thruster_forces(vehicle, faults, rotors)
+    q = state[dynamics.STATE_QUATERNION]
+    rotation = dynamics.quaternion_to_rotation(q)
+    restoring = dynamics.restoring_forces(
+        rotation, vehicle.weight, vehicle.buoyancy, np.array(vehicle.center_of_gravity),
+        np.array(vehicle.center_of_buoyancy))
+    nu = state[dynamics.STATE_VELOCITY]
+    current_body = None if current_ned is None else rotation.T @ np.asarray(current_ned)
+    nu_next = dynamics.velocity_step(vehicle, nu, tau, restoring, dt, current_body)
+    position = state[dynamics.STATE_POSITION] + dt * rotation @ nu_next[:3]
+    q_next = q + dt * dynamics.quaternion_rates(q, nu_next[3:])
+    q_next = q_next / np.linalg.norm(q_next)
+    new_state = np.concatenate([position, q_next, nu_next, rotors])
+    if new_state.shape != (dynamics.state_size(n),):
+        raise ValueError('state has the wrong size for this vehicle')
+    return new_state
+
+
+@dataclass(frozen=True)
+class RolloutSetup:
+    """Everything a rollout needs besides the policy parameters: model, faults, start, goal."""
+
+    vehicle: VehicleConfig
+    faults: FaultState
+    start: tuple                           # state vector at t = 0 (see dynamics.STATE_*)
+    target: tuple                          # p_d, (x, y) in NED, m
+    horizon: float = 60.0                  # T, s
+    dt: float = 0.1                        # s
+    velocity_weight: float = 10.0          # w of eq. (2), s
+    target_velocity: tuple = (0.0, 0.0)    # v_d, m/s
+    tolerance: float = 0.02                # epsilon for the time to target, m
+    basis_order: int = 3
+    driven: tuple | None = None            # thrusters the policy drives; None derives them
+    roles: tuple = field(init=False)
+
+    def __post_init__(self) -> None:
+        """Validate; derive the driven thrusters and every thruster's role."""
+        n = self.vehicle.thruster_count
+        if self.faults.thruster_count != n:
+            raise ValueError(f'fault state has {self.faults.thruster_count} thrusters, vehicle '
+                             f'{n}')
+        start = np.asarray(self.start, dtype=float)
+        if start.shape != (dynamics.state_size(n),) or not np.all(np.isfinite(start)):
+            raise ValueError(f'start must be {dynamics.state_size(n)} finite numbers')
+        if abs(np.linalg.norm(start[3:7]) - 1.0) > 1e-6:
+            raise ValueError('start quaternion must have unit norm')
+        object.__setattr__(self, 'start', tuple(start))
+        for name, length in (('target', 2), ('target_velocity', 2)):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (length,) or not np.all(np.isfinite(value)):
+                raise ValueError(f'{name} must be {length} finite numbers, got '
+                                 f'{getattr(self, name)!r}')
+            object.__setattr__(self, name, tuple(value))
+        for name in ('horizon', 'dt'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be > 0, got {value!r}')
+        steps = self.horizon / self.dt
+        if abs(steps - round(steps)) > 1e-6 * steps:
+            raise ValueError(f'horizon {self.horizon} s must be a whole number of dt '
+                             f'{self.dt} s steps')
+        if not (math.isfinite(self.velocity_weight) and self.velocity_weight >= 0.0):
+            raise ValueError(f'velocity_weight must be >= 0, got {self.velocity_weight!r}')
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0.0):
+            raise ValueError(f'tolerance must be > 0, got {self.tolerance!r}')
+        FourierBasis(self.basis_order, self.horizon)
+        controllable = self.faults.controllable()
+        if self.driven is None:
+            driven = tuple(i for i in self.vehicle.indices_in_group('horizontal')
+                           if controllable[i])
+        else:
+            driven = tuple(int(i) for i in self.driven)
+            for i in driven:
+                if not (0 <= i < n) or not controllable[i]:
+                    raise ValueError(f'driven thruster {i} is not a controllable thruster')
+        object.__setattr__(self, 'driven', driven)
+        vertical = set(self.vehicle.indices_in_group('vertical'))
+        roles = tuple(ROLE_DRIVEN if i in driven else
+                      ROLE_DEPTH_HOLD if (i in vertical and controllable[i]) else ROLE_IDLE
+                      for i in range(n))
+        object.__setattr__(self, 'roles', roles)
+
+    @property
+    def steps(self) -> int:
+        """Return K, the number of steps over the horizon."""
+        return int(round(self.horizon / self.dt))
+
+    @property
+    def basis(self) -> FourierBasis:
+        """Return the policy's Fourier basis."""
+        return FourierBasis(self.basis_order, self.horizon)
+
+    @property
+    def parameter_count(self) -> int:
+        """Return the number of policy parameters: basis size times driven thrusters."""
+        return self.basis.size * len(self.driven)
+
+    def parameter_bounds(self) -> np.ndarray:
+        """Return (P, 2) bounds: each thruster's parameters within its command limits."""
+        rows = []
+        for j in self.driven:
+            thruster = self.vehicle.thrusters[j]
+            rows += [(thruster.command_min, thruster.command_max)] * self.basis.size
+        return np.array(rows, dtype=float).reshape(-1, 2)
+
+    def step_times(self) -> np.ndarray:
+        """Return t_k = k dt for k = 0..K-1."""
+        return np.arange(self.steps) * self.dt
+
+    def features(self) -> np.ndarray:
+        """Return phi(t_k), shape (K, basis size)."""
+        return self.basis.features(self.step_times())
+
+    def with_changes(self, **changes) -> 'RolloutSetup':
+        """Return a copy with some fields changed (driven and roles derived again)."""
+        fields = {name: getattr(self, name) for name in (
+            'vehicle', 'faults', 'start', 'target', 'horizon', 'dt', 'velocity_weight',
+            'target_velocity', 'tolerance', 'basis_order', 'driven')}
+        if 'faults' in changes and 'driven' not in changes:
+            fields['driven'] = None
+        fields.update(changes)
+        return RolloutSetup(**fields)
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """The outcome of one rollout (reference) or of S rollouts (batched, leading axis S)."""
+
+    cost: np.ndarray               # J, eq. (2)
+    time_to_target: np.ndarray     # first t_k within tolerance of p_d, inf if never
+    final_state: np.ndarray        # state at t = T
+    states: np.ndarray | None = None     # (..., K + 1, state size) when recorded
+    commands: np.ndarray | None = None   # (..., K, n) applied commands when recorded
+
+
+def depth_hold_command(setup: RolloutSetup, state: np.ndarray, thruster: int) -> float:
+    """Return the PD depth-hold command of one vertical thruster for one state."""
+    hold = setup.vehicle.depth_hold
+    direction_z = setup.vehicle.thrusters[thruster].direction[2]
+    z_error = state[2] - setup.start[2]
+    return math.copysign(1.0, direction_z) * (-hold.kp * z_error - hold.kd * state[9])
+
+
+def reference_rollout(setup: RolloutSetup, theta: np.ndarray,
+                      noise: np.ndarray | None = None) -> RolloutResult:
+    """Simulate one policy with a plain loop over time: the oracle of the batched path.
+
+    noise: optional (K, n) command noise, added before saturation.
+    """
+    theta = np.asarray(theta, dtype=float).reshape(len(setup.driven), setup.basis.size)
+    n = setup.vehicle.thruster_count
+    steps = setup.steps
+    features = setup.features()
+    target = np.array(setup.target)
+    state = np.array(setup.start)
+    states = [state]
+    applied = []
+    cost = 0.0
+    time_to_target = math.inf
+    for k in range(steps):
+        distance = float(np.linalg.norm(state[:2] - target))
+        if distance <= setup.tolerance and math.isinf(time_to_target):
+            time_to_target = k * setup.dt
+        cost += distance * setup.dt
+        command = np.zeros(n)
+        for j in range(n):
+            if setup.roles[j] == ROLE_DRIVEN:
+                command[j] = theta[setup.driven.index(j)] @ features[k]
+            elif setup.roles[j] == ROLE_DEPTH_HOLD:
+                command[j] = depth_hold_command(setup, state, j)
+        if noise is not None:
+            command = command + noise[k]
+        applied.append(saturate(setup.vehicle, setup.faults, command))
+        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
+        states.append(state)
+    if np.linalg.norm(state[:2] - target) <= setup.tolerance and math.isinf(time_to_target):
+        time_to_target = steps * setup.dt
+    cost += setup.velocity_weight * float(np.linalg.norm(
+        horizontal_velocity(state) - np.array(setup.target_velocity)))
+    return RolloutResult(cost=np.float64(cost), time_to_target=np.float64(time_to_target),
+                         final_state=state, states=np.array(states),
+                         commands=np.array(applied))
+
+
+def command_noise(setup: RolloutSetup, runs: int, sigma: float, seed: int) -> np.ndarray:
+    """Return reproducible Gaussian command noise, shape (runs, K, n)."""
+    if not (math.isfinite(sigma) and sigma >= 0.0):
+        raise ValueError(f'noise sigma must be >= 0, got {sigma!r}')
+    rng = np.random.default_rng(seed)
+    return rng.normal(0.0, sigma, size=(runs, setup.steps, setup.vehicle.thruster_count))
+
+
+def batched_rollout(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None = None,
+                    record: bool = False) -> RolloutResult:
+    """Simulate S policies at once with the compiled kernel; same physics as the reference.
+
+    thetas: (S, P). noise: optional (S, K, n). record: also return states and commands.
+    The kernel releases the GIL.
+    """
+    from auv_fault_recovery.core import _kernel
+    return _kernel.run(setup, thetas, noise, record)
