@@ -1,0 +1,178 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Thin conversions between ROS messages and the core's arrays; no node logic here.
+
+Frames: poses are NED (frame `world_ned`), body velocities FRD (child frame `base_link_frd`), the
+`_ned` / `_frd` names of REP-105's conventions for marine vehicles. Every `*_from_msg` raises
+ValueError with a reason on a malformed message; nodes log it (throttled) and drop the message.
+"""
+
+import json
+import math
+from typing import Sequence
+
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.faults import FaultState
+
+WORLD_FRAME = 'world_ned'
+BODY_FRAME = 'base_link_frd'
+FAULT_FIELDS = ('efficiency', 'stuck_command', 'inverted')
+
+
+def array_msg(values: Sequence[float], labels: Sequence[str] | None = None,
+              label: str = 'thruster') -> Float64MultiArray:
+    """Return a 1-D Float64MultiArray; `labels` name the entries (joined with ',')."""
+    data = [float(v) for v in values]
+    msg = Float64MultiArray()
+    name = label if labels is None else f'{label}:' + ','.join(labels)
+    msg.layout.dim = [MultiArrayDimension(label=name, size=len(data), stride=len(data))]
+    msg.data = data
+    return msg
+
+
+def array_from_msg(msg: Float64MultiArray, expected_size: int, finite: bool = True) -> np.ndarray:
+    """Return the data of a 1-D array message, checking its length (and finiteness)."""
+    data = np.array(msg.data, dtype=float)
+    if data.shape != (expected_size,):
+        raise ValueError(f'expected {expected_size} values, got {data.size}')
+    if finite and not np.all(np.isfinite(data)):
+        raise ValueError(f'values must be finite, got {data.tolist()}')
+    return data
+
+
+def fault_state_to_msg(faults: FaultState, names: Sequence[str]) -> Float64MultiArray:
+    """Return the `thruster_faults` message: rows per thruster, columns FAULT_FIELDS.
+
+    efficiency in [0, 1] (0 dead); stuck_command NaN when not stuck; inverted 0 or 1.
+    """
+    n = faults.thruster_count
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label='thruster:' + ','.join(names), size=n,
+                            stride=n * len(FAULT_FIELDS)),
+        MultiArrayDimension(label='field:' + ','.join(FAULT_FIELDS), size=len(FAULT_FIELDS),
+                            stride=len(FAULT_FIELDS))]
+    rows = [(faults.efficiency[i], faults.stuck_command[i], float(faults.inverted[i]))
+            for i in range(n)]
+    msg.data = [float(v) for row in rows for v in row]
+    return msg
+
+
+def fault_state_from_msg(msg: Float64MultiArray, thruster_count: int) -> FaultState:
+    """Return the FaultState of a `thruster_faults` message; ValueError when malformed."""
+    data = np.array(msg.data, dtype=float)
+    expected = thruster_count * len(FAULT_FIELDS)
+    if data.shape != (expected,):
+        raise ValueError(f'expected {thruster_count} x {len(FAULT_FIELDS)} = {expected} '
+                         f'values, got {data.size}')
+    rows = data.reshape(thruster_count, len(FAULT_FIELDS))
+    if not np.all(np.isfinite(rows[:, 0])) or not np.all(np.isfinite(rows[:, 2])):
+        raise ValueError('efficiency and inverted must be finite')
+    return FaultState(tuple(rows[:, 0]), tuple(rows[:, 1]), tuple(rows[:, 2] > 0.5))
+
+
+def state_to_odometry(state: np.ndarray, stamp, covariance: float = 0.0) -> Odometry:
+    """Return an Odometry message (pose NED in world_ned, twist FRD in base_link_frd)."""
+    msg = Odometry()
+    msg.header.stamp = stamp
+    msg.header.frame_id = WORLD_FRAME
+    msg.child_frame_id = BODY_FRAME
+    x, y, z = (float(v) for v in state[dynamics.STATE_POSITION])
+    msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = x, y, z
+    qw, qx, qy, qz = (float(v) for v in state[dynamics.STATE_QUATERNION])
+    orientation = msg.pose.pose.orientation
+    orientation.w, orientation.x, orientation.y, orientation.z = qw, qx, qy, qz
+    u, v, w, p, q, r = (float(v) for v in state[dynamics.STATE_VELOCITY])
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = u, v, w
+    msg.twist.twist.angular.x, msg.twist.twist.angular.y, msg.twist.twist.angular.z = p, q, r
+    if covariance > 0.0:
+        diagonal = [covariance if i % 7 == 0 else 0.0 for i in range(36)]
+        msg.pose.covariance = diagonal
+        msg.twist.covariance = diagonal
+    return msg
+
+
+def odometry_to_pose_velocity(msg: Odometry) -> tuple:
+    """Return (position (3,), quaternion (w, x, y, z), body velocity (6,)) of an Odometry.
+
+    Raises ValueError when it is not in world_ned / base_link_frd, not finite, or the
+    quaternion is not unit length (within 1e-3; it is renormalised).
+    """
+    if msg.header.frame_id != WORLD_FRAME:
+        raise ValueError(f'odometry frame must be {WORLD_FRAME!r}, got {msg.header.frame_id!r}')
+    pose = msg.pose.pose
+    twist = msg.twist.twist
+    position = np.array([pose.position.x, pose.position.y, pose.position.z])
+    quaternion = np.array([pose.orientation.w, pose.orientation.x, pose.orientation.y,
+                           pose.orientation.z])
+    velocity = np.array([twist.linear.x, twist.linear.y, twist.linear.z, twist.angular.x,
+                         twist.angular.y, twist.angular.z])
+    values = np.concatenate([position, quaternion, velocity])
+    if not np.all(np.isfinite(values)):
+        raise ValueError('odometry has non-finite values')
+    norm = float(np.linalg.norm(quaternion))
+    if abs(norm - 1.0) > 1e-3:
+        raise ValueError(f'odometry quaternion is not unit length (norm {norm:.4f})')
+    return position, quaternion / norm, velocity
+
+
+def goal_from_msg(msg: PointStamped) -> np.ndarray:
+    """Return the (x, y, z) NED goal of a PointStamped in world_ned; ValueError otherwise."""
+    if msg.header.frame_id != WORLD_FRAME:
+        raise ValueError(f'goal frame must be {WORLD_FRAME!r}, got {msg.header.frame_id!r}')
+    goal = np.array([msg.point.x, msg.point.y, msg.point.z])
+    if not np.all(np.isfinite(goal)):
+        raise ValueError('goal has non-finite coordinates')
+    return goal
+
+
+def goal_to_msg(goal: Sequence[float], stamp) -> PointStamped:
+    """Return a PointStamped goal in world_ned."""
+    msg = PointStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = WORLD_FRAME
+    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in goal)
+    return msg
+
+
+def json_msg(payload: dict) -> String:
+    """Return a std_msgs/String carrying a JSON object (NaN and inf written as null)."""
+    def clean(value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
+        if isinstance(value, np.generic):
+            return clean(value.item())
+        return value
+    return String(data=json.dumps(clean(payload), allow_nan=False))
+
+
+def json_from_msg(msg: String) -> dict:
+    """Return the JSON object of a std_msgs/String; ValueError when it is not one."""
+    try:
+        payload = json.loads(msg.data)
+    except json.JSONDecodeError as error:
+        raise ValueError(f'not JSON: {error}') from None
+    if not isinstance(payload, dict):
+        raise ValueError('expected a JSON object')
+    return payload
