@@ -69,8 +69,8 @@ def fault_state_to_msg(faults: FaultState, names: Sequence[str]) -> Float64Multi
                             stride=n * len(FAULT_FIELDS)),
         MultiArrayDimension(label='field:' + ','.join(FAULT_FIELDS), size=len(FAULT_FIELDS),
                             stride=len(FAULT_FIELDS))]
-    rows = [(faults.efficiency[i], faults.stuck_command[i], float(faults.inverted[i]))
-            for i in range(n)]
+    stuck = faults.stuck_values()
+    rows = [(faults.efficiency[i], stuck[i], float(faults.inverted[i])) for i in range(n)]
     msg.data = [float(v) for row in rows for v in row]
     return msg
 

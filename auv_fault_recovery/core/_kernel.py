@@ -307,7 +307,7 @@ def _model_constants(setup: RolloutSetup) -> dict:
         command_lo=np.array(vehicle.command_min),
         command_hi=np.array(vehicle.command_max),
         stuck=faults.stuck_mask(),
-        stuck_value=np.nan_to_num(np.array(faults.stuck_command)),
+        stuck_value=np.nan_to_num(faults.stuck_values()),
         thrust_gain=faults.thrust_gain() * vehicle.max_thrust,
         lag=dynamics.rotor_lag_gain(setup.dt, vehicle.thruster_time_constant),
         allocation=np.ascontiguousarray(vehicle.thruster_allocation),

@@ -28,7 +28,8 @@ class FaultState:
     """Per-thruster fault state, in thruster order.
 
     efficiency: thrust factor alpha_i in [0, 1] (0 dead, 1 healthy; ADPRL 2014's model).
-    stuck_command: the command the rotor is stuck at, NaN where it is not stuck.
+    stuck_command: the command the rotor is stuck at, None where it is not stuck (NaN is
+        accepted on input and stored as None, so that equal states compare equal).
     inverted: True where the thrust has the wrong sign (a swapped motor phase or propeller).
     """
 
@@ -39,7 +40,8 @@ class FaultState:
     def __post_init__(self) -> None:
         """Validate and normalise to tuples; raise ValueError naming the bad entry."""
         efficiency = tuple(float(e) for e in self.efficiency)
-        stuck = tuple(float(c) for c in self.stuck_command)
+        stuck = tuple(None if c is None or math.isnan(float(c)) else float(c)
+                      for c in self.stuck_command)
         inverted = tuple(bool(i) for i in self.inverted)
         if not (len(efficiency) == len(stuck) == len(inverted)) or not efficiency:
             raise ValueError('fault state: efficiency, stuck_command and inverted need one '
@@ -49,8 +51,8 @@ class FaultState:
             if not (0.0 <= e <= 1.0):
                 raise ValueError(f'fault state: efficiency[{i}] must be in [0, 1], got {e}')
         for i, c in enumerate(stuck):
-            if not math.isnan(c) and not (-1.0 <= c <= 1.0):
-                raise ValueError(f'fault state: stuck_command[{i}] must be NaN or in [-1, 1], '
+            if c is not None and not (-1.0 <= c <= 1.0):
+                raise ValueError(f'fault state: stuck_command[{i}] must be None or in [-1, 1], '
                                  f'got {c}')
         object.__setattr__(self, 'efficiency', efficiency)
         object.__setattr__(self, 'stuck_command', stuck)
@@ -59,7 +61,7 @@ class FaultState:
     @classmethod
     def healthy(cls, thruster_count: int) -> 'FaultState':
         """Return the state of a vehicle with every thruster working."""
-        return cls((1.0,) * thruster_count, (math.nan,) * thruster_count,
+        return cls((1.0,) * thruster_count, (None,) * thruster_count,
                    (False,) * thruster_count)
 
     @classmethod
@@ -68,7 +70,7 @@ class FaultState:
         return cls.healthy(thruster_count).with_fault(*dead, kind='dead') if dead else \
             cls.healthy(thruster_count)
 
-    def with_fault(self, *indices: int, kind: str, value: float = math.nan) -> 'FaultState':
+    def with_fault(self, *indices: int, kind: str, value: float | None = None) -> 'FaultState':
         """Return a copy with a fault of `kind` on the given thrusters.
 
         kind: 'healthy', 'dead', 'partial' (value = efficiency), 'stuck' (value = command) or
@@ -82,7 +84,9 @@ class FaultState:
         for i in indices:
             if not (0 <= i < len(efficiency)):
                 raise ValueError(f'thruster index {i} out of range 0..{len(efficiency) - 1}')
-            efficiency[i], stuck[i], inverted[i] = 1.0, math.nan, False
+            efficiency[i], stuck[i], inverted[i] = 1.0, None, False
+            if kind in ('partial', 'stuck') and value is None:
+                raise ValueError(f'a {kind!r} fault needs a value')
             if kind == 'dead':
                 efficiency[i] = 0.0
             elif kind == 'partial':
@@ -102,7 +106,7 @@ class FaultState:
         """Return the fault kind of one thruster."""
         if self.efficiency[index] == 0.0:
             return 'dead'
-        if not math.isnan(self.stuck_command[index]):
+        if self.stuck_command[index] is not None:
             return 'stuck'
         if self.inverted[index]:
             return 'inverted'
@@ -120,7 +124,7 @@ class FaultState:
 
         An inverted thruster is controllable: the planning model knows its sign.
         """
-        return np.array([self.efficiency[i] > 0.0 and math.isnan(self.stuck_command[i])
+        return np.array([self.efficiency[i] > 0.0 and self.stuck_command[i] is None
                          for i in range(self.thruster_count)])
 
     def thrust_gain(self) -> np.ndarray:
@@ -130,7 +134,11 @@ class FaultState:
 
     def stuck_mask(self) -> np.ndarray:
         """Return a mask of the stuck thrusters."""
-        return ~np.isnan(np.array(self.stuck_command))
+        return np.array([c is not None for c in self.stuck_command])
+
+    def stuck_values(self) -> np.ndarray:
+        """Return the stuck commands as floats, NaN where not stuck."""
+        return np.array([np.nan if c is None else c for c in self.stuck_command], dtype=float)
 
     def signature(self) -> tuple:
         """Return a hashable summary, e.g. for a library of plans keyed by fault."""

@@ -90,7 +90,7 @@ def saturate(vehicle: VehicleConfig, faults: FaultState, command: np.ndarray) ->
     """Return the command the rotors follow: clipped at the limits, stuck rotors stuck."""
     applied = np.clip(command, vehicle.command_min, vehicle.command_max)
     stuck = faults.stuck_mask()
-    return np.where(stuck, np.nan_to_num(np.array(faults.stuck_command)), applied)
+    return np.where(stuck, np.nan_to_num(faults.stuck_values()), applied)
 
 
 def simulate_step(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
