@@ -1,0 +1,110 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Shared pytest set-up: ROS 2 isolation for the whole session, and fixtures for ROS tests.
+
+At import time, before any test module can import rclpy, this file sets
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and claims a ROS_DOMAIN_ID for the session, both in
+os.environ so that node subprocesses inherit them. rclpy itself is imported only by the ROS
+fixtures, so `pytest -m "not ros"` runs the pure core tests without ROS.
+"""
+
+from collections.abc import Callable
+from collections.abc import Iterator
+import contextlib
+import os
+import signal
+import subprocess
+from typing import Any
+
+from auv_fault_recovery.ros_env import isolated_ros_env
+import pytest
+from repo_paths import console_script
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+_SESSION_ENV = contextlib.ExitStack()
+ROS_DOMAIN_ID = _SESSION_ENV.enter_context(isolated_ros_env())
+
+ROS_FIXTURES = {'ros_context', 'probe', 'start_node'}
+STOP_TIMEOUT_S = 15.0
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return f'ROS_DOMAIN_ID={ROS_DOMAIN_ID} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST'
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test that uses a ROS fixture with `ros`."""
+    for item in items:
+        if ROS_FIXTURES.intersection(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.ros)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    _SESSION_ENV.close()
+
+
+@pytest.fixture(scope='session')
+def ros_context() -> Iterator[Any]:
+    """Return an rclpy Context initialised for the session (no signal handlers installed)."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def probe() -> Iterator[Any]:
+    """Return a probe.Probe (own context, node, executor thread), closed at teardown."""
+    from probe import Probe
+
+    with Probe() as test_probe:
+        yield test_probe
+
+
+@pytest.fixture
+def start_node() -> Iterator[Callable[..., subprocess.Popen]]:
+    """
+    Return a function that runs a console script of the package as a subprocess.
+
+    Call it as start_node(name, *ros_args); ros_args go after --ros-args. The subprocess
+    inherits the environment (domain id, LOCALHOST). Nodes still running at teardown get
+    SIGINT, then SIGKILL if they do not exit in time.
+    """
+    procs: list[subprocess.Popen] = []
+
+    def start(name: str, *ros_args: str) -> subprocess.Popen:
+        cmd = [str(console_script(name))]
+        if ros_args:
+            cmd += ['--ros-args', *ros_args]
+        proc = subprocess.Popen(cmd, env=os.environ.copy())
+        procs.append(proc)
+        return proc
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in procs:
+        try:
+            proc.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
