@@ -39,28 +39,65 @@ def _start(name: str) -> subprocess.Popen:
 
 
 def _wait_for_nodes(names: tuple[str, ...], procs: list[subprocess.Popen]) -> set[str]:
-    """Return the names still missing from the ROS graph when found or at the timeout."""
+    """
+    Return the nodes not up when all are, at the timeout, or when a process exits early.
+
+    A node is up once it is on the graph and answers a get_parameters call: it is then done
+    constructing and spins, so a SIGINT from now on takes the orderly shutdown path.
+    """
     import rclpy
     from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
 
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node('recovery_demo_probe', context=context)
-    wanted = {f'/{name}' for name in names}
-    missing = set(wanted)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
-    poll = threading.Event()  # never set: wait() is the poll period
+    missing = {f'/{name}' for name in names}
     try:
-        while missing and time.monotonic() < deadline:
-            if any(proc.poll() is not None for proc in procs):
+        for fq_name in sorted(missing):
+            if not _wait_on_graph(node, fq_name, procs, deadline):
                 break
-            missing = wanted - set(node.get_fully_qualified_node_names())
-            if missing:
-                poll.wait(GRAPH_POLL_S)
+            if _answers(node, executor, fq_name, deadline):
+                missing.discard(fq_name)
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     return {name.lstrip('/') for name in missing}
+
+
+def _wait_on_graph(node, fq_name: str, procs: list[subprocess.Popen], deadline: float) -> bool:
+    """Poll the graph for fq_name until the deadline; False early if a node process exits."""
+    poll = threading.Event()  # never set: wait() is the poll period
+    while time.monotonic() < deadline:
+        if any(proc.poll() is not None for proc in procs):
+            return False
+        if fq_name in node.get_fully_qualified_node_names():
+            return True
+        poll.wait(GRAPH_POLL_S)
+    return False
+
+
+def _answers(node, executor, fq_name: str, deadline: float) -> bool:
+    """Call fq_name/get_parameters (again every second: a request can be lost while matching)."""
+    from rcl_interfaces.srv import GetParameters
+
+    client = node.create_client(GetParameters, f'{fq_name}/get_parameters')
+    try:
+        if not client.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
+            return False
+        while (remaining := deadline - time.monotonic()) > 0:
+            future = client.call_async(GetParameters.Request())
+            executor.spin_until_future_complete(future, timeout_sec=min(1.0, remaining))
+            if future.done():
+                return True
+            future.cancel()
+        return False
+    finally:
+        node.destroy_client(client)
 
 
 def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int | None]:
@@ -93,7 +130,7 @@ def main() -> int:
             codes = _stop(procs)
     ok = not missing and all(code == 0 for code in codes.values())
     if missing:
-        print(f'recovery_demo: not seen on the graph: {", ".join(sorted(missing))}')
+        print(f'recovery_demo: not up (on the graph and answering): {", ".join(sorted(missing))}')
     for name, code in codes.items():
         print(f'recovery_demo: {name} exit code {code}')
     print('recovery_demo: ' + ('OK' if ok else 'FAILED'), flush=True)

@@ -17,13 +17,16 @@ A ROS 2 test probe: its own Context, Node and executor thread, and condition-bas
 
 In the spirit of launch_testing_ros's WaitForTopics, for rclpy alone (no launch wheels here).
 Every wait blocks on a threading.Condition that the executor thread notifies: on each received
-message, and every poll_period_s from a timer so that graph queries are re-evaluated.
+message or service response, and every poll_period_s from a timer so that graph queries are
+re-evaluated.
 """
 
 from collections.abc import Callable
 import threading
+import time
 from typing import Any
 
+from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
@@ -100,6 +103,32 @@ class Probe:
         """Wait until the node (e.g. 'recovery_node' or '/ns/recovery_node') is on the graph."""
         fq_name = _fully_qualified(name)
         return self.wait_for(lambda: fq_name in self.node_names(), timeout)
+
+    def wait_for_node_ready(self, name: str, timeout: float, retry_s: float = 1.0) -> bool:
+        """
+        Wait until the node answers a call to its get_parameters service.
+
+        A node is on the graph as soon as rclpy.Node.__init__ starts, but it answers only once
+        construction is done and its executor spins. A SIGINT sent in between may interrupt the
+        constructor, so tests that check a clean shutdown wait for this first. The call is
+        repeated every retry_s, since a request sent while the service is still matching can be
+        lost.
+        """
+        deadline = time.monotonic() + timeout
+        client = self.node.create_client(
+            GetParameters, f'{_fully_qualified(name)}/get_parameters')
+        try:
+            if not self.wait_for(client.service_is_ready, timeout):
+                return False
+            while (remaining := deadline - time.monotonic()) > 0:
+                future = client.call_async(GetParameters.Request())
+                future.add_done_callback(lambda _: self._notify())
+                if self.wait_for(future.done, min(retry_s, remaining)):
+                    return True
+                future.cancel()
+            return False
+        finally:
+            self.node.destroy_client(client)
 
     def wait_for_node_gone(self, name: str, timeout: float) -> bool:
         """Wait until the node has left the graph."""

@@ -30,6 +30,7 @@ def test_node_starts_and_stops_cleanly(name: str, start_node, probe) -> None:
     proc = start_node(name)
     assert probe.wait_for_node(name, STARTUP_TIMEOUT_S), (
         f'{name} not on the graph after {STARTUP_TIMEOUT_S} s (exit code {proc.poll()})')
+    assert probe.wait_for_node_ready(name, STARTUP_TIMEOUT_S), f'{name} does not answer'
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=SHUTDOWN_TIMEOUT_S) == 0
     assert probe.wait_for_node_gone(name, STARTUP_TIMEOUT_S)
