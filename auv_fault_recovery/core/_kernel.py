@@ -303,7 +303,9 @@ def _model_constants(setup: RolloutSetup) -> dict:
         features=np.ascontiguousarray(setup.features()),
         roles=np.array(setup.roles, dtype=np.int64),
         param_offset=offsets,
-        depth_sign=np.array([math.copysign(1.0, t.direction[2]) for t in vehicle.thrusters]),
+        # Inverted thrusters fly the depth hold reversed, as in rollout.depth_hold_command.
+        depth_sign=np.array([math.copysign(1.0, t.direction[2]) * (-1.0 if inverted else 1.0)
+                             for t, inverted in zip(vehicle.thrusters, faults.inverted)]),
         command_lo=np.array(vehicle.command_min),
         command_hi=np.array(vehicle.command_max),
         stuck=faults.stuck_mask(),

@@ -245,8 +245,11 @@ def depth_hold_command(setup: RolloutSetup, state: np.ndarray, thruster: int) ->
     """Return the PD depth-hold command of one vertical thruster for one state."""
     hold = setup.vehicle.depth_hold
     direction_z = setup.vehicle.thrusters[thruster].direction[2]
+    # The model knows an inverted thruster's sign (FaultState.controllable): fly it reversed,
+    # or the PD law becomes positive feedback on depth.
+    sign = math.copysign(1.0, direction_z) * (-1.0 if setup.faults.inverted[thruster] else 1.0)
     z_error = state[2] - setup.start[2]
-    return math.copysign(1.0, direction_z) * (-hold.kp * z_error - hold.kd * state[9])
+    return sign * (-hold.kp * z_error - hold.kd * state[9])
 
 
 def reference_rollout(setup: RolloutSetup, theta: np.ndarray,
