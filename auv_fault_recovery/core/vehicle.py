@@ -32,6 +32,10 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 
 
 def _vector(value: Any, length: int, name: str) -> tuple:
+    # A string is iterable too: '123' must not pass as (1, 2, 3); nor true as 1.
+    if isinstance(value, (str, bytes, Mapping)) or \
+            any(isinstance(v, bool) for v in (value if isinstance(value, Sequence) else ())):
+        raise ValueError(f'{name}: expected a list of {length} numbers, got {value!r}')
     try:
         items = tuple(float(v) for v in value)
     except (TypeError, ValueError):
