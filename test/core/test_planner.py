@@ -1,0 +1,123 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The recovery computation on the AUV: feasibility, distinct candidates, the selected plan."""
+
+import threading
+
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.planner import distinct_candidates, plan_recovery, \
+    PlannerSettings, RecoveryInfeasible
+from auv_fault_recovery.core.rollout import reference_rollout, RolloutSetup
+from auv_fault_recovery.core.search import SearchSettings
+import numpy as np
+import pytest
+
+QUICK = PlannerSettings(search=SearchSettings(max_generations=25, seed=1), threads=1)
+
+
+@pytest.fixture(scope='module')
+def default_plan(surge_failure: RolloutSetup):
+    """Return the plan of the default scenario with the default settings."""
+    return plan_recovery(surge_failure, PlannerSettings())
+
+
+def test_default_scenario_plan_reaches_the_target(default_plan, surge_failure) -> None:
+    assert default_plan.predicted_final_error <= 0.2
+    # The plan's prediction is the reference model's noiseless rollout of the selected theta.
+    reference = reference_rollout(surge_failure, default_plan.theta)
+    assert np.allclose(reference.states, default_plan.predicted_states, atol=1e-9)
+    assert np.allclose(reference.commands, default_plan.setpoints, atol=1e-12)
+
+
+def test_candidates_are_distinct_and_ranked_by_noiseless_cost(default_plan) -> None:
+    paths = default_plan.candidate_paths
+    assert len(paths) == 5
+    for a in range(len(paths)):
+        for b in range(a):
+            separation = np.max(np.linalg.norm(paths[a] - paths[b], axis=1))
+            assert separation >= PlannerSettings().min_separation_m
+    costs = [row.cost for row in default_plan.table.candidates]
+    assert costs == sorted(costs)
+    assert [row.rank for row in default_plan.table.candidates] == [1, 2, 3, 4, 5]
+
+
+def test_plan_tables_are_complete(default_plan) -> None:
+    summary = default_plan.summary()
+    assert summary['selected_rank'] == default_plan.selected_rank
+    assert [row['alpha'] for row in summary['alpha_sweep']] == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert set(summary['timings']) == {'search_s', 'noisy_s', 'selection_s', 'total_s'}
+    for row in summary['candidates']:
+        assert 0.0 <= row['share_within_tolerance'] <= row['share_within_near'] <= 1.0
+    assert default_plan.table.candidates[0].final_positions.shape == (30, 2)
+
+
+def test_setpoints_follow_the_policy_on_the_driven_thrusters(default_plan,
+                                                             surge_failure) -> None:
+    driven = list(surge_failure.driven)
+    for k in (0, 17, 300, 599):
+        t = k * surge_failure.dt
+        assert np.allclose(default_plan.driven_commands(t), default_plan.setpoints[k, driven])
+    failed = [i for i in range(5) if surge_failure.faults.kind(i) == 'dead']
+    assert np.all(default_plan.setpoints[:, failed] == 0.0)
+
+
+def test_distinct_candidates_skips_near_copies() -> None:
+    line = np.linspace(0.0, 1.0, 11)
+    base = np.stack([line, np.zeros_like(line)], axis=1)
+    paths = np.array([base, base + [0.0, 0.05], base + [0.0, 0.5], base + [0.0, 1.0]])
+    costs = np.array([1.0, 1.1, 2.0, np.inf])
+    assert distinct_candidates(paths, costs, 3, min_separation=0.25) == [0, 2]
+
+
+def test_same_seed_same_plan(surge_failure) -> None:
+    first = plan_recovery(surge_failure, QUICK)
+    again = plan_recovery(surge_failure, QUICK)
+    assert np.array_equal(first.theta, again.theta)
+    assert first.selected_rank == again.selected_rank
+
+
+def test_cancel_returns_a_plan_from_the_best_so_far(surge_failure) -> None:
+    cancel = threading.Event()
+
+    def progress(report) -> None:
+        if report.generation == 2:
+            cancel.set()
+
+    plan = plan_recovery(surge_failure, PlannerSettings(
+        search=SearchSettings(max_generations=10_000), threads=1), cancel=cancel,
+        progress=progress)
+    assert plan.stop_reason == 'cancelled'
+    assert plan.generations == 2
+    assert np.all(np.isfinite(plan.setpoints))
+
+
+@pytest.mark.parametrize('dead', [[0, 1, 4], [1, 4]])
+def test_a_vehicle_that_cannot_be_steered_is_rejected_before_searching(
+        surge_failure, dead) -> None:
+    faults = FaultState.with_dead(5, [0]).with_fault(*dead, kind='dead')
+    setup = surge_failure.with_changes(faults=faults)
+    calls = []
+    with pytest.raises(RecoveryInfeasible, match='thruster'):
+        plan_recovery(setup, QUICK, progress=calls.append)
+    assert calls == []
+
+
+def test_invalid_planner_settings_are_rejected() -> None:
+    with pytest.raises(ValueError, match='alpha'):
+        PlannerSettings(alpha=-0.1)
+    with pytest.raises(ValueError, match='noise_runs'):
+        PlannerSettings(noise_runs=1)
+    with pytest.raises(ValueError, match='covariance_metric'):
+        PlannerSettings(covariance_metric='sum')

@@ -1,0 +1,164 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Differential evolution: optimum, determinism, anytime budget, and scipy parity."""
+
+import math
+import threading
+
+from auv_fault_recovery.core.search import differential_evolution, SearchSettings
+import numpy as np
+import pytest
+from scipy.optimize import differential_evolution as scipy_differential_evolution
+
+
+def sphere(x: np.ndarray) -> np.ndarray:
+    """Return sum (x - 0.3)^2 per row: a convex bowl with its minimum at 0.3."""
+    return np.sum((np.atleast_2d(x) - 0.3) ** 2, axis=1)
+
+
+def rastrigin(x: np.ndarray) -> np.ndarray:
+    """Return the Rastrigin function per row (minimum 0 at 0)."""
+    x = np.atleast_2d(x)
+    return 10.0 * x.shape[1] + np.sum(x ** 2 - 10.0 * np.cos(2.0 * math.pi * x), axis=1)
+
+
+def rosenbrock(x: np.ndarray) -> np.ndarray:
+    """Return the Rosenbrock function per row (minimum 0 at 1)."""
+    x = np.atleast_2d(x)
+    return np.sum(100.0 * (x[:, 1:] - x[:, :-1] ** 2) ** 2 + (1.0 - x[:, :-1]) ** 2, axis=1)
+
+
+def test_finds_the_optimum_of_a_convex_problem() -> None:
+    bounds = np.array([[-1.0, 1.0]] * 4)
+    result = differential_evolution(sphere, bounds, SearchSettings(
+        population_factor=10, islands=1, max_generations=400, stall_generations=400, seed=3))
+    assert np.allclose(result.best_x, 0.3, atol=1e-3)
+    assert result.best_cost == pytest.approx(float(sphere(result.best_x)[0]))
+
+
+def test_islands_are_independent_and_each_reports_its_best() -> None:
+    bounds = np.array([[-1.0, 1.0]] * 3)
+    result = differential_evolution(sphere, bounds, SearchSettings(
+        islands=4, population_factor=5, max_generations=60, seed=1))
+    assert result.island_best_x.shape == (4, 3)
+    assert result.population.shape == (4, 15, 3)
+    for island in range(4):
+        assert result.island_best_cost[island] == pytest.approx(result.costs[island].min())
+    assert result.best_cost == pytest.approx(result.island_best_cost.min())
+    assert result.evaluations == 4 * 15 * (result.generations + 1)
+
+
+def test_same_seed_same_result_and_another_seed_differs() -> None:
+    bounds = np.array([[-5.12, 5.12]] * 5)
+    settings = SearchSettings(islands=2, max_generations=30, seed=11)
+    first = differential_evolution(rastrigin, bounds, settings)
+    again = differential_evolution(rastrigin, bounds, settings)
+    other = differential_evolution(rastrigin, bounds, SearchSettings(
+        islands=2, max_generations=30, seed=12))
+    assert np.array_equal(first.population, again.population)
+    assert np.array_equal(first.history, again.history)
+    assert not np.array_equal(first.population, other.population)
+
+
+def test_population_stays_within_bounds() -> None:
+    bounds = np.array([[-0.5, 0.5], [0.0, 2.0], [-3.0, -1.0]])
+    result = differential_evolution(sphere, bounds, SearchSettings(
+        islands=3, max_generations=50, seed=5))
+    assert np.all(result.population >= bounds[:, 0])
+    assert np.all(result.population <= bounds[:, 1])
+
+
+def test_cancel_stops_within_one_generation() -> None:
+    cancel = threading.Event()
+    seen = []
+
+    def progress(report) -> None:
+        seen.append(report.generation)
+        if report.generation == 3:
+            cancel.set()
+
+    result = differential_evolution(rastrigin, np.array([[-5.12, 5.12]] * 4), SearchSettings(
+        max_generations=10_000, stall_generations=10_000, seed=0), cancel=cancel,
+        progress=progress)
+    assert result.stop_reason == 'cancelled'
+    assert result.generations == 3
+    assert seen == [1, 2, 3]
+    assert np.isfinite(result.best_cost)
+
+
+def test_deadline_returns_the_best_so_far() -> None:
+    bounds = np.array([[-5.12, 5.12]] * 8)
+    result = differential_evolution(rastrigin, bounds, SearchSettings(
+        max_generations=10 ** 9, stall_generations=10 ** 9, deadline_s=0.2, seed=0))
+    assert result.stop_reason == 'deadline'
+    assert 0 < result.generations < 10 ** 9
+    assert np.all(np.abs(result.best_x) <= 5.12)
+    assert result.best_cost == pytest.approx(float(rastrigin(result.best_x)[0]))
+    assert result.best_cost <= result.history[0]
+
+
+def test_stops_when_improvement_stalls() -> None:
+    result = differential_evolution(lambda x: np.ones(len(x)), np.array([[0.0, 1.0]] * 2),
+                                    SearchSettings(max_generations=1000, stall_generations=7))
+    assert result.stop_reason == 'stalled'
+    assert result.generations == 7
+
+
+def test_nan_costs_never_win() -> None:
+    def objective(x: np.ndarray) -> np.ndarray:
+        cost = sphere(x)
+        return np.where(x[:, 0] > 0.5, np.nan, cost)
+
+    result = differential_evolution(objective, np.array([[-1.0, 1.0]] * 2), SearchSettings(
+        islands=1, max_generations=40, seed=2))
+    assert np.all(np.isfinite(result.costs))
+
+
+def test_warm_start_candidates_enter_the_population() -> None:
+    bounds = np.array([[-1.0, 1.0]] * 3)
+    start = np.full((1, 3), 0.3)
+    result = differential_evolution(sphere, bounds, SearchSettings(
+        islands=2, max_generations=1, seed=4), initial=start)
+    assert result.history[0] == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize('kwargs', [
+    {'population_factor': 0}, {'islands': 0}, {'mutation': (0.9, 0.8)}, {'crossover': 1.5},
+    {'max_generations': 0}, {'deadline_s': 0.0}, {'stall_generations': 0},
+])
+def test_invalid_settings_are_rejected(kwargs: dict) -> None:
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        SearchSettings(**kwargs)
+
+
+@pytest.mark.parametrize('function, half_width', [(rastrigin, 5.12), (rosenbrock, 2.048)])
+def test_result_quality_matches_scipy_at_equal_evaluations(function, half_width) -> None:
+    """Same DE/rand/1/bin with deferred updating, same evaluations: comparable medians."""
+    dimension, population_factor, generations = 6, 10, 150
+    bounds = np.array([[-half_width, half_width]] * dimension)
+    ours, theirs = [], []
+    for seed in range(5):
+        result = differential_evolution(function, bounds, SearchSettings(
+            population_factor=population_factor, islands=1, mutation=(0.8, 0.9),
+            crossover=0.9, max_generations=generations, stall_generations=10 ** 6, seed=seed))
+        ours.append(result.best_cost)
+        reference = scipy_differential_evolution(
+            lambda x: float(function(x)[0]), bounds, strategy='rand1bin',
+            popsize=population_factor, mutation=(0.8, 0.9), recombination=0.9,
+            maxiter=generations, tol=0.0, polish=False, init='random', updating='deferred',
+            seed=seed)
+        theirs.append(reference.fun)
+        assert result.evaluations == population_factor * dimension * (generations + 1)
+    assert np.median(ours) <= 1.5 * np.median(theirs) + 1e-6
