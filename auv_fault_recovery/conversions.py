@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Thin conversions between ROS messages and the core's arrays; no node logic here.
+"""
+Thin conversions between ROS messages and the core's arrays; no node logic here.
 
 Frames: poses are NED (frame `world_ned`), body velocities FRD (child frame `base_link_frd`), the
 `_ned` / `_frd` names of REP-105's conventions for marine vehicles. Every `*_from_msg` raises
@@ -23,13 +24,12 @@ import json
 import math
 from typing import Sequence
 
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.faults import FaultState
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
-
-from auv_fault_recovery.core import dynamics
-from auv_fault_recovery.core.faults import FaultState
 
 WORLD_FRAME = 'world_ned'
 BODY_FRAME = 'base_link_frd'
@@ -58,7 +58,8 @@ def array_from_msg(msg: Float64MultiArray, expected_size: int, finite: bool = Tr
 
 
 def fault_state_to_msg(faults: FaultState, names: Sequence[str]) -> Float64MultiArray:
-    """Return the `thruster_faults` message: rows per thruster, columns FAULT_FIELDS.
+    """
+    Return the `thruster_faults` message: rows per thruster, columns FAULT_FIELDS.
 
     efficiency in [0, 1] (0 dead); stuck_command NaN when not stuck; inverted 0 or 1.
     """
@@ -110,7 +111,8 @@ def state_to_odometry(state: np.ndarray, stamp, covariance: float = 0.0) -> Odom
 
 
 def odometry_to_pose_velocity(msg: Odometry) -> tuple:
-    """Return (position (3,), quaternion (w, x, y, z), body velocity (6,)) of an Odometry.
+    """
+    Return (position (3,), quaternion (w, x, y, z), body velocity (6,)) of an Odometry.
 
     Raises ValueError when it is not in world_ned / base_link_frd, not finite, or the
     quaternion is not unit length (within 1e-3; it is renormalised).

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The compiled batched rollout: S policies over K steps in one call, GIL released.
+"""
+The compiled batched rollout: S policies over K steps in one call, GIL released.
 
 The layout is structure-of-arrays: every state component is a row of S candidates, and each
 step is a sequence of passes over those rows, so that the inner loops run over candidates with
@@ -23,15 +24,15 @@ rollout.simulate_step (tests hold the two to 1e-9); read that one first.
 
 import math
 
-import numba
-import numpy as np
-
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.rollout import ROLE_DEPTH_HOLD, ROLE_DRIVEN, RolloutResult, \
     RolloutSetup
+import numba
+import numpy as np
 
 # Fast-math without 'nnan' and 'ninf': an infinite time to target is meaningful here.
 _FASTMATH = {'contract', 'arcp', 'nsz', 'reassoc', 'afn'}
+
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=_FASTMATH)
 def _rollout(start, thetas_t, features, roles, param_offset, depth_sign, command_lo, command_hi,
@@ -299,29 +300,30 @@ def _model_constants(setup: RolloutSetup) -> dict:
     offsets = np.full(n, -1, dtype=np.int64)
     for position, j in enumerate(setup.driven):
         offsets[j] = position * setup.basis.size
-    return dict(
-        features=np.ascontiguousarray(setup.features()),
-        roles=np.array(setup.roles, dtype=np.int64),
-        param_offset=offsets,
+    return {
+        'features': np.ascontiguousarray(setup.features()),
+        'roles': np.array(setup.roles, dtype=np.int64),
+        'param_offset': offsets,
         # Inverted thrusters fly the depth hold reversed, as in rollout.depth_hold_command.
-        depth_sign=np.array([math.copysign(1.0, t.direction[2]) * (-1.0 if inverted else 1.0)
-                             for t, inverted in zip(vehicle.thrusters, faults.inverted)]),
-        command_lo=np.array(vehicle.command_min),
-        command_hi=np.array(vehicle.command_max),
-        stuck=faults.stuck_mask(),
-        stuck_value=np.nan_to_num(faults.stuck_values()),
-        thrust_gain=faults.thrust_gain() * vehicle.max_thrust,
-        lag=dynamics.rotor_lag_gain(setup.dt, vehicle.thruster_time_constant),
-        allocation=np.ascontiguousarray(vehicle.thruster_allocation),
-        m=tuple(float(x) for x in mass.ravel()),
-        lin=tuple(float(x) for x in vehicle.linear_damping),
-        quad=tuple(float(x) for x in vehicle.quadratic_damping),
+        'depth_sign': np.array([
+            math.copysign(1.0, t.direction[2]) * (-1.0 if inverted else 1.0)
+            for t, inverted in zip(vehicle.thrusters, faults.inverted)]),
+        'command_lo': np.array(vehicle.command_min),
+        'command_hi': np.array(vehicle.command_max),
+        'stuck': faults.stuck_mask(),
+        'stuck_value': np.nan_to_num(faults.stuck_values()),
+        'thrust_gain': faults.thrust_gain() * vehicle.max_thrust,
+        'lag': dynamics.rotor_lag_gain(setup.dt, vehicle.thruster_time_constant),
+        'allocation': np.ascontiguousarray(vehicle.thruster_allocation),
+        'm': tuple(float(x) for x in mass.ravel()),
+        'lin': tuple(float(x) for x in vehicle.linear_damping),
+        'quad': tuple(float(x) for x in vehicle.quadratic_damping),
         # -g(eta) = [(W - B) k; (W r_g - B r_b) x k]: we pass W - B and W r_g - B r_b.
-        net_weight=vehicle.weight - vehicle.buoyancy,
-        moment_arm=tuple(float(x) for x in vehicle.weight * r_g - vehicle.buoyancy * r_b),
-        kp=float(vehicle.depth_hold.kp),
-        kd=float(vehicle.depth_hold.kd),
-    )
+        'net_weight': vehicle.weight - vehicle.buoyancy,
+        'moment_arm': tuple(float(x) for x in vehicle.weight * r_g - vehicle.buoyancy * r_b),
+        'kp': float(vehicle.depth_hold.kp),
+        'kd': float(vehicle.depth_hold.kd),
+    }
 
 
 def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None,
@@ -365,4 +367,3 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None,
     return RolloutResult(cost=cost, time_to_target=time_to_target, final_state=final,
                          states=states if record else None,
                          commands=commands if record else None)
-

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Rigid-body dynamics of an underwater vehicle in Fossen's notation, as pure functions.
+"""
+Rigid-body dynamics of an underwater vehicle in Fossen's notation, as pure functions.
 
 M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau,   eta_dot = J(eta) nu,   tau = B f.
 
@@ -55,7 +56,8 @@ def rigid_body_mass_matrix(mass: float, inertia_cog: np.ndarray, r_g: np.ndarray
 
 
 def coriolis_matrix(mass_matrix: np.ndarray, nu: np.ndarray) -> np.ndarray:
-    """Return C(nu) for a mass matrix M, skew-symmetric by construction (Fossen 2011, eq. 6.43).
+    """
+    Return C(nu) for a mass matrix M, skew-symmetric by construction (Fossen 2011, eq. 6.43).
 
     C(nu) = [[0, -S(M11 nu1 + M12 nu2)], [-S(M11 nu1 + M12 nu2), -S(M21 nu1 + M22 nu2)]].
     Linear in M, so C = C_RB + C_A follows from M = M_RB + M_A.
@@ -131,7 +133,8 @@ def kinetic_energy(mass_matrix: np.ndarray, nu: np.ndarray) -> float:
 
 def body_acceleration(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.ndarray,
                       current_body: np.ndarray | None = None) -> np.ndarray:
-    """Return nu_dot = M^-1 (tau - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g(eta)).
+    """
+    Return nu_dot = M^-1 (tau - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g(eta)).
 
     nu_r = nu - nu_c is the velocity relative to a current nu_c (body frame, irrotational).
     Without a current C_RB + C_A = C(nu) of M = M_RB + M_A. The current's own acceleration
@@ -153,7 +156,8 @@ def body_acceleration(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.nd
 
 def velocity_step(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.ndarray, dt: float,
                   current_body: np.ndarray | None = None) -> np.ndarray:
-    """Return nu_{k+1} of one step with the damping taken implicitly.
+    """
+    Return nu_{k+1} of one step with the damping taken implicitly.
 
     (M + dt D(nu_r,k)) nu_{k+1} = M nu_k + dt (tau - C nu_k - g + D(nu_r,k) nu_c).
 

@@ -25,7 +25,8 @@ FAULT_KINDS = ('healthy', 'dead', 'partial', 'stuck', 'inverted')
 
 @dataclass(frozen=True)
 class FaultState:
-    """Per-thruster fault state, in thruster order.
+    """
+    Per-thruster fault state, in thruster order.
 
     efficiency: thrust factor alpha_i in [0, 1] (0 dead, 1 healthy; ADPRL 2014's model).
     stuck_command: the command the rotor is stuck at, None where it is not stuck (NaN is
@@ -71,7 +72,8 @@ class FaultState:
             cls.healthy(thruster_count)
 
     def with_fault(self, *indices: int, kind: str, value: float | None = None) -> 'FaultState':
-        """Return a copy with a fault of `kind` on the given thrusters.
+        """
+        Return a copy with a fault of `kind` on the given thrusters.
 
         kind: 'healthy', 'dead', 'partial' (value = efficiency), 'stuck' (value = command) or
         'inverted'.
@@ -120,7 +122,8 @@ class FaultState:
         return all(self.kind(i) == 'healthy' for i in range(self.thruster_count))
 
     def controllable(self) -> np.ndarray:
-        """Return a mask of the thrusters a controller can still command (not dead, not stuck).
+        """
+        Return a mask of the thrusters a controller can still command (not dead, not stuck).
 
         An inverted thruster is controllable: the planning model knows its sign.
         """

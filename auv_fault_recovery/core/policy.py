@@ -22,7 +22,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class FourierBasis:
-    """A Fourier basis of order n over a horizon T: 2 (n + 1) features per driven thruster.
+    """
+    A Fourier basis of order n over a horizon T: 2 (n + 1) features per driven thruster.
 
     phi(t) = [cos(k w t) for k = 0..n] + [sin(k w t) for k = 1..n+1],  w = pi / T.
 

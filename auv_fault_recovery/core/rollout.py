@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Rollouts of time-dependent policies: a scalar reference and the batched fast path.
+"""
+Rollouts of time-dependent policies: a scalar reference and the batched fast path.
 
 One rollout step, in order (t_k = k dt):
   1. commands: the policy theta_j^T phi(t_k) on the driven thrusters, the depth-hold PD law on
@@ -30,17 +31,20 @@ One rollout step, in order (t_k = k dt):
 Cost, the paper's eq. (2) with the sum over steps weighted by dt (a Riemann sum, so that J does
 not depend on the step size; with dt = 0.1 s it is the paper's sum scaled by 0.1):
   J = sum_{k < K} ||p_k - p_d|| dt + w ||v_K - v_d||,  p, v horizontal (x, y) in NED.
+The paper does not state w. With w = 50 s a final speed of 2 cm/s costs as much as being 1 m
+off for one second; on the default scenario the island bests ended a median 0.05 m from the
+target with w = 50 s against 0.08 m with w = 10 s (700 generations, 4 seeds x 5 islands):
+the vehicle is asked to stop at the target, not to sail through it.
 """
 
 from dataclasses import dataclass, field
 import math
 
-import numpy as np
-
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.policy import FourierBasis
 from auv_fault_recovery.core.vehicle import VehicleConfig
+import numpy as np
 
 ROLE_DRIVEN = 0
 ROLE_DEPTH_HOLD = 1
@@ -96,7 +100,8 @@ def saturate(vehicle: VehicleConfig, faults: FaultState, command: np.ndarray) ->
 def simulate_step(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
                   command: np.ndarray, dt: float, current_ned: np.ndarray | None = None,
                   rotation_out: list | None = None) -> np.ndarray:
-    """Advance one vehicle by one step of `dt` under a (noisy) command; return the new state.
+    """
+    Advance one vehicle by one step of `dt` under a (noisy) command; return the new state.
 
     This is the readable reference of the batched kernel (steps 2-6 of the module docstring).
     current_ned: optional constant water current (north, east, down) in m/s.
@@ -134,7 +139,7 @@ class RolloutSetup:
     target: tuple                          # p_d, (x, y) in NED, m
     horizon: float = 60.0                  # T, s
     dt: float = 0.1                        # s
-    velocity_weight: float = 10.0          # w of eq. (2), s
+    velocity_weight: float = 50.0          # w of eq. (2), s: see below
     target_velocity: tuple = (0.0, 0.0)    # v_d, m/s
     tolerance: float = 0.02                # epsilon for the time to target, m
     basis_order: int = 3
@@ -254,7 +259,8 @@ def depth_hold_command(setup: RolloutSetup, state: np.ndarray, thruster: int) ->
 
 def reference_rollout(setup: RolloutSetup, theta: np.ndarray,
                       noise: np.ndarray | None = None) -> RolloutResult:
-    """Simulate one policy with a plain loop over time: the oracle of the batched path.
+    """
+    Simulate one policy with a plain loop over time: the oracle of the batched path.
 
     noise: optional (K, n) command noise, added before saturation.
     """
@@ -303,7 +309,8 @@ def command_noise(setup: RolloutSetup, runs: int, sigma: float, seed: int) -> np
 
 def batched_rollout(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None = None,
                     record: bool = False) -> RolloutResult:
-    """Simulate S policies at once with the compiled kernel; same physics as the reference.
+    """
+    Simulate S policies at once with the compiled kernel; same physics as the reference.
 
     thetas: (S, P). noise: optional (S, K, n). record: also return states and commands.
     The kernel releases the GIL.

@@ -193,7 +193,8 @@ class VehicleConfig:
 
     @cached_property
     def thruster_allocation(self) -> np.ndarray:
-        """Return B (6 x n): column j is the wrench of thruster j per newton of thrust.
+        """
+        Return B (6 x n): column j is the wrench of thruster j per newton of thrust.
 
         Computed from the layout: force f_j = d_j, moment r_j x d_j.
         """
