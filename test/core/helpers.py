@@ -1,0 +1,71 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Small helpers shared by the core tests (no ROS)."""
+
+from typing import Callable
+
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.rollout import simulate_step
+from auv_fault_recovery.core.vehicle import VehicleConfig
+import numpy as np
+
+# Thruster order of the bundled config (config/girona500.yaml).
+SURGE_PORT, SURGE_STARBOARD, HEAVE_BOW, HEAVE_STERN, SWAY = range(5)
+
+
+def simulate(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
+             command: Callable[[int], np.ndarray] | np.ndarray, steps: int,
+             dt: float = 0.1) -> np.ndarray:
+    """
+    Run simulate_step `steps` times; return the (steps + 1, state size) trajectory.
+
+    command: a fixed command vector, or a function of the step index returning one.
+    """
+    states = [np.asarray(state, dtype=float)]
+    for k in range(steps):
+        u = command(k) if callable(command) else command
+        states.append(simulate_step(vehicle, faults, states[-1], np.asarray(u, dtype=float), dt))
+    return np.array(states)
+
+
+def mirror_state(state: np.ndarray) -> np.ndarray:
+    """
+    Return the state mirrored in the body's x-z plane (port <-> starboard).
+
+    Position y, roll, yaw, v, p and r change sign; the quaternion of (-phi, theta, -psi) is
+    (w, -x, y, -z).
+    """
+    mirrored = np.array(state, dtype=float)
+    mirrored[..., 1] *= -1.0
+    mirrored[..., 4] *= -1.0
+    mirrored[..., 6] *= -1.0
+    for index in (8, 10, 12):
+        mirrored[..., index] *= -1.0
+    return mirrored
+
+
+def mechanical_energy(vehicle: VehicleConfig, state: np.ndarray) -> float:
+    """
+    Return kinetic (body and added mass) plus potential energy of weight and buoyancy.
+
+    NED, z down: weight W at the CoG has potential -W z_G, buoyancy B at the CoB +B z_B.
+    """
+    nu = state[dynamics.STATE_VELOCITY]
+    rotation = dynamics.quaternion_to_rotation(state[dynamics.STATE_QUATERNION])
+    z_g = state[2] + (rotation @ np.array(vehicle.center_of_gravity))[2]
+    z_b = state[2] + (rotation @ np.array(vehicle.center_of_buoyancy))[2]
+    kinetic = 0.5 * nu @ vehicle.mass_matrix @ nu
+    return float(kinetic - vehicle.weight * z_g + vehicle.buoyancy * z_b)
