@@ -12,19 +12,452 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Mock vehicle node: stands in for the Girona 500 and its thrusters."""
+"""
+Mock vehicle node: stands in for the Girona 500, its thrusters and its normal controller.
 
+Every tick of a wall-time (steady clock) timer advances the core 6-DOF model (the truth) by one
+step of 1 / rate_hz sim seconds; the timer period is (1 / rate_hz) / real_time_factor, so the
+node is the clock source of the system (it publishes /clock when publish_clock is true, and its
+own timers never wait on sim time). One tick, in order:
+  1. the command: the nominal controller (core.nominal_control, all thrusters, toward the goal)
+     until the first valid message on `thruster_setpoints`; from then on the last setpoint, or
+     zeros once it is older than setpoint_timeout_s (sim time): `control_mode` says which
+     ('nominal', 'recovery', 'stopped');
+  2. the injected fault becomes active once the sim time reaches fault_start_time;
+  3. Gaussian command noise (command_noise_std) is added, then core.rollout.simulate_step
+     saturates, applies the faults, the rotor lag and the dynamics (with the model-mismatch
+     scales and the current);
+  4. publishes /clock, `odometry` (with sensor noise), `thruster_commands` (the noisy commands
+     after saturation, before faults) and `thruster_feedback` (the thrust of each rotor, faults
+     applied, with sensor noise).
+The true fault is logged, never published: the fault monitor has to find it.
+"""
+
+from dataclasses import replace
+import math
+
+from auv_fault_recovery import conversions
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core import rollout
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.nominal_control import NominalController
+from auv_fault_recovery.core.vehicle import default_vehicle_config_path
+from auv_fault_recovery.core.vehicle import load_vehicle_config
+from auv_fault_recovery.core.vehicle import VehicleConfig
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange
+from rcl_interfaces.msg import IntegerRange
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import String
+
+FAULT_TYPES = ('none', 'dead', 'partial', 'stuck', 'inverted')
+MODE_NOMINAL = 'nominal'
+MODE_RECOVERY = 'recovery'
+MODE_STOPPED = 'stopped'
+LOG_THROTTLE_S = 1.0
+RATE_CHECK_PERIOD_S = 5.0
+
+SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Reliable, keep last 1: serves the best-effort /clock subscription of rclpy's TimeSource
+# (and rclcpp's ClockQoS) as well as reliable subscribers.
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+NOISE_PARAMETERS = ('position_noise_std', 'orientation_noise_std', 'linear_velocity_noise_std',
+                    'angular_velocity_noise_std', 'thrust_noise_std', 'command_noise_std')
+
+
+def _float_range(low: float, high: float) -> list:
+    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+
+
+def _stamp(nanoseconds: int) -> Time:
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def truth_model(vehicle: VehicleConfig, damping_scale: float,
+                thrust_scale: float) -> VehicleConfig:
+    """Return the vehicle with its damping and its thrusters' max thrust scaled (mismatch)."""
+    if damping_scale == 1.0 and thrust_scale == 1.0:
+        return vehicle
+    return replace(
+        vehicle,
+        linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
+        quadratic_damping=tuple(d * damping_scale for d in vehicle.quadratic_damping),
+        thrusters=tuple(replace(t, max_thrust=t.max_thrust * thrust_scale)
+                        for t in vehicle.thrusters))
 
 
 class MockVehicleNode(Node):
     """Simulated vehicle: takes thruster commands, applies injected faults, publishes its state."""
 
-    def __init__(self) -> None:
-        super().__init__('mock_vehicle_node')
-        self.get_logger().info('mock_vehicle_node started')
+    def __init__(self, **kwargs) -> None:
+        super().__init__('mock_vehicle_node', **kwargs)
+        self._ready = False
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        self._declare('vehicle_config', str(default_vehicle_config_path()),
+                      'Vehicle model YAML (empty: the bundled config/girona500.yaml)',
+                      read_only=True)
+        path = self.get_parameter('vehicle_config').value or default_vehicle_config_path()
+        self.vehicle = load_vehicle_config(path)
+        n = self.vehicle.thruster_count
+        self._declare_parameters(n)
+
+        rate_hz = self.get_parameter('rate_hz').value
+        self._step_ns = int(round(1e9 / rate_hz))
+        self._dt = self._step_ns * 1e-9
+        self._steps = 0
+        self._rng = np.random.default_rng(self.get_parameter('seed').value)
+        self._state = rollout.initial_state(
+            self.vehicle,
+            position=[self.get_parameter(f'initial_{a}').value for a in 'xyz'],
+            euler=(0.0, 0.0, self.get_parameter('initial_yaw').value))
+        self._measured = self._state.copy()
+        self._goal = np.array([self.get_parameter(f'goal_{a}').value for a in 'xyz'])
+        self._controller = NominalController(self.vehicle)
+        self._healthy = FaultState.healthy(n)
+        self._faults = self._healthy
+        self._requested_fault = self._healthy
+        self._fault_start_ns = 0
+        self._setpoint: np.ndarray | None = None
+        self._setpoint_ns = 0
+        self._mode = ''
+        self._apply_all()
+
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().warn('use_sim_time is true, but this node is the clock source: '
+                                   'its timers run on the steady clock and stamps on its '
+                                   'own sim time')
+        self._odometry_pub = self.create_publisher(
+            Odometry, 'odometry', qos_profile_sensor_data)
+        self._commands_pub = self.create_publisher(
+            Float64MultiArray, 'thruster_commands', qos_profile_sensor_data)
+        self._feedback_pub = self.create_publisher(
+            Float64MultiArray, 'thruster_feedback', qos_profile_sensor_data)
+        self._mode_pub = self.create_publisher(String, 'control_mode', LATCHED_QOS)
+        self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
+            if self.get_parameter('publish_clock').value else None
+        self.create_subscription(Float64MultiArray, 'thruster_setpoints', self._on_setpoints,
+                                 SETPOINT_QOS)
+        self.create_subscription(PointStamped, 'goal', self._on_goal, LATCHED_QOS)
+        self._set_mode(MODE_NOMINAL)
+        if self._clock_pub is not None:
+            self._clock_pub.publish(ClockMsg(clock=_stamp(0)))
+
+        self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._rate_check_ns = self._wall_clock.now().nanoseconds
+        self._rate_check_steps = 0
+        self._timer = self.create_timer(self._timer_period_s(), self._tick,
+                                        clock=self._wall_clock)
+        self._ready = True
+        self.get_logger().info(
+            f'mock vehicle {self.vehicle.name!r}: {n} thrusters {self.vehicle.thruster_names}, '
+            f'{rate_hz:g} Hz sim steps at {self.get_parameter("real_time_factor").value:g}x '
+            f'real time, goal {self._goal.tolist()}')
+
+    # Parameters ---------------------------------------------------------------------------
+
+    def _declare(self, name: str, default, description: str, read_only: bool = False,
+                 float_range: tuple | None = None, integer_range: tuple | None = None) -> None:
+        descriptor = ParameterDescriptor(description=description, read_only=read_only)
+        if float_range is not None:
+            descriptor.floating_point_range = _float_range(*float_range)
+        if integer_range is not None:
+            descriptor.integer_range = [IntegerRange(
+                from_value=integer_range[0], to_value=integer_range[1], step=1)]
+        self.declare_parameter(name, default, descriptor)
+
+    def _declare_parameters(self, n: int) -> None:
+        d = self._declare
+        d('rate_hz', 50.0, 'Sim steps per sim second (step = 1 / rate_hz)', read_only=True,
+          float_range=(1.0, 1000.0))
+        d('real_time_factor', 1.0, 'Sim seconds per wall second (timer period = '
+          '(1 / rate_hz) / real_time_factor)', float_range=(0.01, 1000.0))
+        d('publish_clock', True, 'Publish the sim time on /clock (rosgraph_msgs/Clock)',
+          read_only=True)
+        d('seed', 0, 'Seed of the command and sensor noise', read_only=True,
+          integer_range=(0, 2 ** 31 - 1))
+        for axis in 'xyz':
+            d(f'initial_{axis}', 0.0, f'Initial {axis} position, m, world NED', read_only=True,
+              float_range=(-1e4, 1e4))
+        d('initial_yaw', 0.0, 'Initial heading, rad (0 = north)', read_only=True,
+          float_range=(-math.pi, math.pi))
+        for axis in 'xyz':
+            d(f'goal_{axis}', self.get_parameter(f'initial_{axis}').value,
+              f'Goal {axis} of the nominal controller, m, world NED (default: the initial '
+              'position); a `goal` message replaces it', float_range=(-1e4, 1e4))
+        d('setpoint_timeout_s', 0.5, 'Sim seconds after the last thruster_setpoints message '
+          'at which the commands drop to zero', float_range=(0.01, 60.0))
+        d('command_noise_std', 0.02, 'Std of the Gaussian noise added to each normalised '
+          'command before saturation', float_range=(0.0, 0.5))
+        d('position_noise_std', 0.01, 'Odometry position noise std, m', float_range=(0.0, 10.0))
+        d('orientation_noise_std', 0.002, 'Odometry roll/pitch/yaw noise std, rad',
+          float_range=(0.0, 1.0))
+        d('linear_velocity_noise_std', 0.005, 'Odometry linear velocity noise std, m/s',
+          float_range=(0.0, 1.0))
+        d('angular_velocity_noise_std', 0.002, 'Odometry angular velocity noise std, rad/s',
+          float_range=(0.0, 1.0))
+        d('thrust_noise_std', 1.0, 'thruster_feedback noise std, N', float_range=(0.0, 100.0))
+        d('fault_thruster', -1, f'Index of the thruster to break, 0..{n - 1} '
+          f'{self.vehicle.thruster_names}; -1 = none', integer_range=(-1, n - 1))
+        d('fault_value', 0.0, 'Efficiency in [0, 1] for partial, command for stuck',
+          float_range=(-1.0, 1.0))
+        d('fault_start_time', 0.0, 'Sim time, s, from which the fault is active (0: as soon '
+          'as set)', float_range=(0.0, 1e9))
+        d('fault_type', 'none', f'Injected fault: one of {FAULT_TYPES}')
+        d('damping_scale', 1.0, 'Model mismatch: factor on the true linear and quadratic '
+          'damping', float_range=(0.1, 10.0))
+        d('thrust_scale', 1.0, "Model mismatch: factor on every thruster's true max thrust",
+          float_range=(0.1, 10.0))
+        d('current_north', 0.0, 'Constant water current, north component, m/s',
+          float_range=(-3.0, 3.0))
+        d('current_east', 0.0, 'Constant water current, east component, m/s',
+          float_range=(-3.0, 3.0))
+
+    def _value(self, name: str, pending: dict):
+        if name in pending:
+            return pending[name]
+        return self.get_parameter(name).value if self.has_parameter(name) else None
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Reject fault settings that do not make sense together, with the reason."""
+        pending = {p.name: p.value for p in parameters}
+        if not {'fault_type', 'fault_thruster', 'fault_value'} & set(pending):
+            return SetParametersResult(successful=True)
+        kind = self._value('fault_type', pending) or 'none'
+        index = self._value('fault_thruster', pending)
+        value = self._value('fault_value', pending)
+        try:
+            self._fault_from(kind, -1 if index is None else index,
+                             0.0 if value is None else value)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _fault_from(self, kind: str, index: int, value: float) -> FaultState:
+        """Return the fault state a (type, thruster, value) setting asks for; ValueError if bad."""
+        n = self.vehicle.thruster_count
+        healthy = FaultState.healthy(n)
+        if kind not in FAULT_TYPES:
+            raise ValueError(f'fault_type must be one of {FAULT_TYPES}, got {kind!r}')
+        if kind == 'none':
+            return healthy
+        if not (0 <= index < n):
+            raise ValueError(f'fault_type {kind!r} needs fault_thruster in 0..{n - 1} '
+                             f'{self.vehicle.thruster_names}, got {index}; set fault_thruster '
+                             'first')
+        if kind == 'partial' and not (0.0 <= value <= 1.0):
+            raise ValueError(f'a partial fault needs fault_value (efficiency) in [0, 1], got '
+                             f'{value}')
+        thruster = self.vehicle.thrusters[index]
+        if kind == 'stuck' and not (thruster.command_min <= value <= thruster.command_max):
+            raise ValueError(f'a stuck fault needs fault_value (command) within '
+                             f'{thruster.name} limits [{thruster.command_min}, '
+                             f'{thruster.command_max}], got {value}')
+        return healthy.with_fault(index, kind=kind,
+                                  value=value if kind in ('partial', 'stuck') else None)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        """Apply changed parameters (after construction; the constructor applies them all)."""
+        if not self._ready:
+            return
+        names = {p.name for p in parameters}
+        self._apply_all(names)
+        if 'real_time_factor' in names:
+            self._timer.timer_period_ns = int(round(self._timer_period_s() * 1e9))
+            self._restart_rate_check()
+        if names & {'goal_x', 'goal_y', 'goal_z'}:
+            self._goal = np.array([self.get_parameter(f'goal_{a}').value for a in 'xyz'])
+            self._controller.reset()
+            self.get_logger().info(f'goal set by parameter: {self._goal.tolist()}')
+
+    def _apply_all(self, names: set | None = None) -> None:
+        def changed(*keys: str) -> bool:
+            return names is None or bool(names & set(keys))
+
+        get = self.get_parameter
+        if changed('damping_scale', 'thrust_scale'):
+            self._truth = truth_model(self.vehicle, get('damping_scale').value,
+                                      get('thrust_scale').value)
+        if changed('current_north', 'current_east'):
+            current = np.array([get('current_north').value, get('current_east').value, 0.0])
+            self._current = current if np.any(current) else None
+        if changed(*NOISE_PARAMETERS):
+            self._noise = {name: get(name).value for name in NOISE_PARAMETERS}
+            self._covariances = tuple(
+                np.diag(np.repeat([self._noise[a] ** 2, self._noise[b] ** 2], 3)).ravel()
+                for a, b in (('position_noise_std', 'orientation_noise_std'),
+                             ('linear_velocity_noise_std', 'angular_velocity_noise_std')))
+        if changed('setpoint_timeout_s'):
+            self._timeout_ns = int(round(get('setpoint_timeout_s').value * 1e9))
+        if changed('fault_type', 'fault_thruster', 'fault_value', 'fault_start_time'):
+            self._requested_fault = self._fault_from(
+                get('fault_type').value, get('fault_thruster').value, get('fault_value').value)
+            self._fault_start_ns = int(round(get('fault_start_time').value * 1e9))
+            if names is not None:
+                self.get_logger().info(
+                    f'fault request: {self._describe(self._requested_fault)} from sim time '
+                    f'{self._fault_start_ns * 1e-9:g} s')
+
+    def _timer_period_s(self) -> float:
+        return self._dt / self.get_parameter('real_time_factor').value
+
+    def _describe(self, faults: FaultState) -> str:
+        broken = [f'{self.vehicle.thruster_names[i]} {faults.kind(i)} (efficiency '
+                  f'{faults.efficiency[i]:g}, stuck {faults.stuck_command[i]}, inverted '
+                  f'{faults.inverted[i]})'
+                  for i in range(faults.thruster_count) if faults.kind(i) != 'healthy']
+        return ', '.join(broken) if broken else 'no fault'
+
+    # Inputs -------------------------------------------------------------------------------
+
+    def _on_setpoints(self, msg: Float64MultiArray) -> None:
+        try:
+            setpoint = conversions.array_from_msg(msg, self.vehicle.thruster_count)
+        except ValueError as error:
+            self.get_logger().error(f'thruster_setpoints ignored: {error}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        self._setpoint = setpoint
+        self._setpoint_ns = self._steps * self._step_ns
+
+    def _on_goal(self, msg: PointStamped) -> None:
+        try:
+            goal = conversions.goal_from_msg(msg)
+        except ValueError as error:
+            self.get_logger().error(f'goal ignored: {error}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        if not np.array_equal(goal, self._goal):
+            self._goal = goal
+            self._controller.reset()
+            self.get_logger().info(f'goal from topic: {goal.tolist()}')
+
+    # Simulation ---------------------------------------------------------------------------
+
+    def _set_mode(self, mode: str) -> None:
+        if mode != self._mode:
+            self._mode = mode
+            self._mode_pub.publish(String(data=mode))
+            self.get_logger().info(f'control mode: {mode}')
+
+    def _command(self, now_ns: int) -> np.ndarray:
+        if self._setpoint is None:
+            return self._controller.command(self._measured, self._goal)
+        if now_ns - self._setpoint_ns <= self._timeout_ns:
+            self._set_mode(MODE_RECOVERY)
+            return self._setpoint
+        if self._mode != MODE_STOPPED:
+            self.get_logger().warn(
+                f'no thruster_setpoints for {(now_ns - self._setpoint_ns) * 1e-9:.2f} s '
+                '(sim): commanding zero thrust')
+        self._set_mode(MODE_STOPPED)
+        return np.zeros(self.vehicle.thruster_count)
+
+    def _update_faults(self, now_ns: int) -> None:
+        active = self._requested_fault if now_ns >= self._fault_start_ns else self._healthy
+        if active != self._faults:
+            self._faults = active
+            self.get_logger().warn(f'true fault at sim time {now_ns * 1e-9:.2f} s: '
+                                   f'{self._describe(active)} (not published)')
+
+    def _gaussian(self, name: str, size: int) -> np.ndarray | None:
+        std = self._noise[name]
+        return self._rng.normal(0.0, std, size) if std > 0.0 else None
+
+    def _measure(self, state: np.ndarray) -> np.ndarray:
+        measured = state.copy()
+        noise = self._gaussian('position_noise_std', 3)
+        if noise is not None:
+            measured[dynamics.STATE_POSITION] += noise
+        noise = self._gaussian('orientation_noise_std', 3)
+        if noise is not None:
+            euler = dynamics.quaternion_to_euler(state[dynamics.STATE_QUATERNION]) + noise
+            measured[dynamics.STATE_QUATERNION] = dynamics.euler_to_quaternion(*euler)
+        noise = self._gaussian('linear_velocity_noise_std', 3)
+        if noise is not None:
+            measured[dynamics.STATE_LINEAR_VELOCITY] += noise
+        noise = self._gaussian('angular_velocity_noise_std', 3)
+        if noise is not None:
+            measured[dynamics.STATE_ANGULAR_VELOCITY] += noise
+        return measured
+
+    def _odometry(self, stamp: Time) -> Odometry:
+        msg = conversions.state_to_odometry(self._measured, stamp)
+        msg.pose.covariance, msg.twist.covariance = self._covariances
+        return msg
+
+    def _tick(self) -> None:
+        try:
+            self._step()
+        except Exception:  # noqa: B902 - re-raised unless SIGINT shut the context down mid-tick
+            if self.context.ok():
+                raise
+
+    def _step(self) -> None:
+        """Advance the simulation by one step and publish what the vehicle's sensors see."""
+        n = self.vehicle.thruster_count
+        now_ns = self._steps * self._step_ns
+        command = self._command(now_ns)
+        self._update_faults(now_ns)
+        noise = self._gaussian('command_noise_std', n)
+        if noise is not None:
+            command = command + noise
+        sent = np.clip(command, self.vehicle.command_min, self.vehicle.command_max)
+        self._state = rollout.simulate_step(self._truth, self._faults, self._state, command,
+                                            self._dt, self._current)
+        self._steps += 1
+        stamp = _stamp(self._steps * self._step_ns)
+        rotors = self._state[dynamics.STATE_ROTOR_OFFSET:]
+        thrust = rollout.thruster_forces(self._truth, self._faults, rotors)
+        noise = self._gaussian('thrust_noise_std', n)
+        if noise is not None:
+            thrust = thrust + noise
+        self._measured = self._measure(self._state)
+
+        if self._clock_pub is not None:
+            self._clock_pub.publish(ClockMsg(clock=stamp))
+        self._odometry_pub.publish(self._odometry(stamp))
+        names = self.vehicle.thruster_names
+        self._commands_pub.publish(conversions.array_msg(sent, names))
+        self._feedback_pub.publish(conversions.array_msg(thrust, names))
+        self._check_rate()
+
+    def _restart_rate_check(self) -> None:
+        self._rate_check_ns = self._wall_clock.now().nanoseconds
+        self._rate_check_steps = self._steps
+
+    def _check_rate(self) -> None:
+        wall_ns = self._wall_clock.now().nanoseconds - self._rate_check_ns
+        if wall_ns < RATE_CHECK_PERIOD_S * 1e9:
+            return
+        achieved = (self._steps - self._rate_check_steps) * self._step_ns / wall_ns
+        wanted = self.get_parameter('real_time_factor').value
+        if achieved < 0.9 * wanted:
+            self.get_logger().warn(f'real_time_factor {wanted:g} not reached: {achieved:.2f} '
+                                   f'over the last {wall_ns * 1e-9:.1f} s',
+                                   throttle_duration_sec=30.0)
+        self._restart_rate_check()
 
 
 def main(args: list[str] | None = None) -> None:
