@@ -246,15 +246,31 @@ class RolloutResult:
     commands: np.ndarray | None = None   # (..., K, n) applied commands when recorded
 
 
-def depth_hold_command(setup: RolloutSetup, state: np.ndarray, thruster: int) -> float:
-    """Return the PD depth-hold command of one vertical thruster for one state."""
-    hold = setup.vehicle.depth_hold
-    direction_z = setup.vehicle.thrusters[thruster].direction[2]
+def depth_hold_law(vehicle: VehicleConfig, faults: FaultState, thruster: int,
+                   state: np.ndarray, z_ref: float) -> float:
+    """Return the PD depth-hold command of one vertical thruster: keep z at z_ref."""
+    hold = vehicle.depth_hold
+    direction_z = vehicle.thrusters[thruster].direction[2]
     # The model knows an inverted thruster's sign (FaultState.controllable): fly it reversed,
     # or the PD law becomes positive feedback on depth.
-    sign = math.copysign(1.0, direction_z) * (-1.0 if setup.faults.inverted[thruster] else 1.0)
-    z_error = state[2] - setup.start[2]
-    return sign * (-hold.kp * z_error - hold.kd * state[9])
+    sign = math.copysign(1.0, direction_z) * (-1.0 if faults.inverted[thruster] else 1.0)
+    return sign * (-hold.kp * (state[2] - z_ref) - hold.kd * state[9])
+
+
+def depth_hold_command(setup: RolloutSetup, state: np.ndarray, thruster: int) -> float:
+    """Return the depth-hold command of one vertical thruster in a rollout (z_ref = start)."""
+    return depth_hold_law(setup.vehicle, setup.faults, thruster, state, setup.start[2])
+
+
+def hold_commands(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
+                  z_ref: float) -> np.ndarray:
+    """Return the safe hold: depth hold on the controllable vertical thrusters, 0 elsewhere."""
+    command = np.zeros(vehicle.thruster_count)
+    controllable = faults.controllable()
+    for j in vehicle.indices_in_group('vertical'):
+        if controllable[j]:
+            command[j] = depth_hold_law(vehicle, faults, j, state, z_ref)
+    return command
 
 
 def reference_rollout(setup: RolloutSetup, theta: np.ndarray,

@@ -1,0 +1,30 @@
+# Parameters of recovery_node (ros2 run auv_fault_recovery recovery_node --ros-args
+# --params-file config/recovery.yaml). Defaults as in the node; the source of each number:
+# [paper] Jamali et al., OCEANS 2014; [ICRA14] Ahmadzadeh et al., ICRA 2014 (DE settings);
+# [ours] chosen and measured here, see README "How the code maps to the paper".
+recovery_node:
+  ros__parameters:
+    vehicle_config: ''          # empty: the bundled config/girona500.yaml
+    alpha: 0.5                  # eq. (6) trade-off, [paper] sweeps 0..1
+    n_top: 5                    # candidates analysed [paper]
+    noise_runs: 30              # noisy runs per candidate [paper]
+    noise_std: 0.1              # command noise sigma [ours]: the paper does not state it
+    tolerance_m: 0.02           # epsilon [paper]
+    near_m: 0.2                 # the predecessors' success radius [ICRA14]
+    horizon_s: 60.0             # T [ICRA14]
+    dt_s: 0.1                   # planning step [ours]; within 1 % of dt/10 (test_rollout.py)
+    velocity_weight: 50.0       # w of eq. (2) [ours], see core/rollout.py
+    fourier_order: 3            # third-order Fourier basis, 8 parameters per thruster [paper]
+    population_factor: 1.0      # NP = D per island [ours], see core/search.py
+    mutation_min: 0.8           # F dithered in [0.8, 0.9] [ICRA14]
+    mutation_max: 0.9
+    crossover: 0.95             # CR in [0.9, 1] [ICRA14]
+    max_generations: 600        # [ours], see bench/bench_recovery.py
+    deadline_s: 0.8             # search wall-clock budget [ours]
+    start_margin_s: 0.2         # plan starts deadline_s + this after the fault [ours]
+    min_separation_m: 0.1       # distinct candidates [ours], see core/planner.py
+    covariance_metric: product  # eq. (4) [paper]
+    seed: 0
+    threads: 2                  # this machine has 2 cores
+    control_rate_hz: 10.0       # setpoint rate [ours]
+    status_rate_hz: 5.0
