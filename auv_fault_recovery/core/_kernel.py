@@ -27,8 +27,18 @@ import math
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.rollout import ROLE_DEPTH_HOLD, ROLE_DRIVEN, RolloutResult, \
     RolloutSetup
+import llvmlite.binding
 import numba
 import numpy as np
+
+# LLVM's loop vectoriser gives up on a loop that needs more run-time alias checks than
+# -vectorize-memory-check-threshold (128). The dynamics pass below reads and writes the 13 state
+# rows, separate arrays that numba cannot mark noalias, so it needs about 150 pairwise checks:
+# it stayed scalar, at 21 M candidate-steps/s on this machine, against 55 M/s vectorised (AVX2,
+# 4 lanes). The checks run once per pass, not per candidate. The option is process-wide, only
+# lets LLVM vectorise more loops, and acts when a function compiles (a kernel loaded from the
+# numba cache keeps the code it was built with; editing this file invalidates that cache).
+llvmlite.binding.set_option('', '-vectorize-memory-check-threshold=512')
 
 # Fast-math without 'nnan' and 'ninf': an infinite time to target is meaningful here.
 _FASTMATH = {'contract', 'arcp', 'nsz', 'reassoc', 'afn'}
