@@ -71,7 +71,7 @@ PARAMETERS: dict[str, tuple] = {
               False),
     'n_top': (5, 'Distinct candidate policies analysed (paper: 5).', (1, 20), False),
     'noise_runs': (30, 'Noisy re-simulations per candidate (paper: 30).', (2, 1000), False),
-    'noise_std': (0.1, 'Gaussian command noise sigma of the robustness runs, command units.',
+    'noise_std': (0.05, 'Gaussian command noise sigma of the robustness runs, command units.',
                   (0.0, 1.0), False),
     'tolerance_m': (0.02, 'Epsilon around the target for the time to target (paper: 2 cm).',
                     (0.001, 5.0), False),

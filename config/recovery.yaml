@@ -8,7 +8,7 @@ recovery_node:
     alpha: 0.5                  # eq. (6) trade-off, [paper] sweeps 0..1
     n_top: 5                    # candidates analysed [paper]
     noise_runs: 30              # noisy runs per candidate [paper]
-    noise_std: 0.1              # command noise sigma [ours]: the paper does not state it
+    noise_std: 0.05             # command noise sigma [ours]: the paper does not state it
     tolerance_m: 0.02           # epsilon [paper]
     near_m: 0.2                 # the predecessors' success radius [ICRA14]
     horizon_s: 60.0             # T [ICRA14]

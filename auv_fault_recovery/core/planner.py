@@ -57,7 +57,7 @@ class PlannerSettings:
     top_n: int = 5                      # candidates analysed (paper: 5)
     min_separation_m: float = 0.1       # distinctness of candidate trajectories, see below
     noise_runs: int = 30                # M noisy runs per candidate (paper: 30)
-    noise_std: float = 0.1              # sigma of the command noise, command units
+    noise_std: float = 0.05             # sigma of the command noise, command units
     noise_seed: int = 0
     alpha: float = 0.5                  # eq. (6)
     covariance_metric: str = 'product'  # eq. (4)
@@ -129,6 +129,7 @@ class RecoveryPlan:
             'alpha': self.table.alpha,
             'driven_thrusters': [self.setup.vehicle.thruster_names[j] for j in self.setup.driven],
             'theta': self.theta.tolist(),
+            'candidate_thetas': self.candidate_thetas.tolist(),
             'predicted_final_error_m': self.predicted_final_error,
             'candidates': [c.as_row() for c in self.table.candidates],
             'alpha_sweep': [{'alpha': a, 'selected_rank': r} for a, r in self.table.alpha_sweep],
