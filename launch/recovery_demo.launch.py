@@ -22,21 +22,28 @@ from launch_ros.actions import Node
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Return the three nodes, each with the vehicle file and its own parameter file."""
+    """
+    Return the three nodes, each with its own parameter file and the vehicle model.
+
+    The vehicle model (config/girona500.yaml) is not a ROS parameter file: each node reads it
+    through its read-only `vehicle_config` parameter. The mock vehicle is the clock source
+    (publish_clock), so the other two run on sim time.
+    """
     config = os.path.join(get_package_share_directory('auv_fault_recovery'), 'config')
     vehicle = os.path.join(config, 'girona500.yaml')
 
-    def node(name: str, params: str) -> Node:
+    def node(name: str, params: str, sim_time: bool) -> Node:
         return Node(
             package='auv_fault_recovery',
             executable=name,
             name=name,
             output='screen',
-            parameters=[vehicle, os.path.join(config, params)],
+            parameters=[os.path.join(config, params),
+                        {'vehicle_config': vehicle, 'use_sim_time': sim_time}],
         )
 
     return LaunchDescription([
-        node('mock_vehicle_node', 'mock_vehicle.yaml'),
-        node('fault_monitor_node', 'fault_monitor.yaml'),
-        node('recovery_node', 'recovery.yaml'),
+        node('mock_vehicle_node', 'mock_vehicle.yaml', sim_time=False),
+        node('fault_monitor_node', 'fault_monitor.yaml', sim_time=True),
+        node('recovery_node', 'recovery.yaml', sim_time=True),
     ])
