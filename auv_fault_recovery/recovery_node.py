@@ -42,6 +42,8 @@ from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
     RecoveryPlan
+from auv_fault_recovery.core.receding_horizon import PlanLibrary, predict_under_plan, \
+    remaining_horizon, shifted_warm_start
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS
 from auv_fault_recovery.core.rollout import batched_rollout, hold_commands, RolloutSetup, \
     simulate_step
@@ -99,7 +101,18 @@ PARAMETERS: dict[str, tuple] = {
     'covariance_metric': ('product', 'Eq. (4) metric: product, trace, determinant or '
                           'max_eigenvalue.', None, False),
     'seed': (0, 'Seed of the search and of the robustness noise.', (0, 2 ** 31 - 1), False),
-    'threads': (2, 'Threads of the rollouts (the kernel releases the GIL).', (1, 64), False),
+    'threads': (1, 'Threads of the rollouts. 1 leaves a core to the executor and DDS: with 2 '
+                'on a 2-core computer the 99th percentile of the odometry callback gaps went '
+                'over 50 ms while planning (test_recovery_node.py).', (1, 64), False),
+    'replan_period_s': (0.0, 'Replan from the odometry this often while executing; 0 = off '
+                        '(the paper: one open-loop plan).', (0.0, 3600.0), False),
+    'replan_deviation_m': (0.0, 'Replan when the vehicle is this far from the predicted path; '
+                           '0 = off.', (0.0, 1000.0), False),
+    'min_replan_horizon_s': (10.0, 'A replan plans over the remaining horizon, at least this.',
+                             (0.5, 600.0), False),
+    'warm_start': (True, 'Seed the search with the running plan (shifted) and with earlier '
+                   'plans for the same fault and a similar relative goal.', None, False),
+    'plan_library_size': (50, 'Plans kept for warm starts.', (0, 10000), True),
     'control_rate_hz': (10.0, 'Rate of thruster_setpoints while holding or executing.',
                         (1.0, 1000.0), True),
     'status_rate_hz': (5.0, 'Highest rate of recovery/status progress messages.', (0.1, 100.0),
@@ -167,6 +180,13 @@ class RecoveryNode(Node):
         self._plan_start_s = math.nan
         self._hold_depth = math.nan
         self._progress: dict = {}
+        self._pending: tuple | None = None          # (plan, start_s) of a finished replan
+        self._replan_active = False
+        self._replans = 0
+        self._last_replan_s = math.nan
+        self._last_replan_reason = ''
+        self._mission_end_s = math.nan
+        self._library = PlanLibrary(capacity=max(1, self._values['plan_library_size']))
         self._last_status_wall = 0.0
         self._clock_samples: list = []              # (wall, node clock) pairs
 
@@ -303,8 +323,16 @@ class RecoveryNode(Node):
                 self._cancel.set()
             self._cancel = None
             self._plan = None
+            self._pending = None
+            self._replan_active = False
+
+    def _lead_s(self) -> float:
+        """Return node-clock seconds from now until a plan being started now takes over."""
+        return (self._values['deadline_s'] + self._values['start_margin_s']) * \
+            self.clock_rate()
 
     def _start_planning(self) -> None:
+        """Plan from scratch for a new fault set; hold meanwhile."""
         self._cancel_job()
         with self._lock:
             odometry, goal, faults, job = self._odometry, self._goal, self._faults, self._job
@@ -315,17 +343,74 @@ class RecoveryNode(Node):
             self._set_mode('waiting', f'fault set {faults.signature()}: waiting for {missing}')
             return
         settings, setup_args = self.planner_settings()
-        lead_s = (self._values['deadline_s'] + self._values['start_margin_s']) * \
-            self.clock_rate()
         stamp, state = odometry
-        start_s = self._now_s() + lead_s
+        start_s = self._now_s() + self._lead_s()
         with self._lock:
             self._hold_depth = float(state[2])
             self._plan_start_s = start_s
+            self._replans = 0
+            self._mission_end_s = math.nan
+        warm = bool(self._values['warm_start'])
+
+        def prepare() -> tuple:
+            start = self.predict_start(state, faults, start_s - stamp, setup_args['dt'])
+            # The plan holds the depth measured at the fault, as the node's depth hold does.
+            start[2] = state[2]
+            setup = RolloutSetup(self._vehicle, faults, tuple(start), tuple(goal[:2]),
+                                 **setup_args)
+            initial = self._library.lookup(setup) if warm else None
+            return setup, initial if initial is not None and len(initial) else None
+
         self._set_mode('planning', f'fault set {faults.signature()}')
-        worker = threading.Thread(
-            target=self._plan_worker, name=f'recovery_planner_{job}', daemon=True,
-            args=(job, cancel, state, start_s - stamp, goal, faults, settings, setup_args))
+        self._spawn(job, cancel, 'plan', start_s, prepare, settings)
+
+    def _start_replan(self, reason: str) -> None:
+        """Plan again from the odometry while the running plan keeps flying (bumpless)."""
+        with self._lock:
+            if self._replan_active or self._plan is None or self._odometry is None:
+                return
+            plan, plan_start, (stamp, state) = self._plan, self._plan_start_s, self._odometry
+            job, cancel, goal, mission_end = self._job, self._cancel, self._goal, \
+                self._mission_end_s
+            self._replan_active = True
+            self._last_replan_reason = reason
+        settings, setup_args = self.planner_settings()
+        now = self._now_s()
+        switch_s = now + self._lead_s()
+        with self._lock:
+            self._last_replan_s = now
+        warm = bool(self._values['warm_start'])
+
+        def prepare() -> tuple:
+            old = plan.setup
+            measured = np.array(state)
+            measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
+            start = predict_under_plan(old, plan.theta, measured, stamp - plan_start,
+                                       switch_s - stamp)
+            start[2] = old.start[2]
+            horizon = remaining_horizon(mission_end - plan_start, switch_s - plan_start,
+                                        setup_args['dt'], self._values['min_replan_horizon_s'])
+            setup = RolloutSetup(self._vehicle, old.faults, tuple(start), tuple(goal[:2]),
+                                 **{**setup_args, 'horizon': horizon})
+            initial = None
+            if warm:
+                seeds = [self._library.lookup(setup)]
+                if old.driven == setup.driven:
+                    seeds.insert(0, shifted_warm_start(old, plan.theta, switch_s - plan_start,
+                                                       setup)[None])
+                initial = np.concatenate(seeds)
+            return setup, initial
+
+        self.get_logger().info(f'replanning ({reason}): the new plan takes over at t = '
+                               f'{switch_s:.2f} s')
+        self._publish_status(force=True)
+        self._spawn(job, cancel, 'replan', switch_s, prepare, settings)
+
+    def _spawn(self, job: int, cancel: threading.Event, kind: str, start_s: float,
+               prepare, settings: PlannerSettings) -> None:
+        worker = threading.Thread(target=self._plan_worker, name=f'recovery_{kind}_{job}',
+                                  daemon=True,
+                                  args=(job, cancel, kind, start_s, prepare, settings))
         worker.start()
 
     def predict_start(self, state: np.ndarray, faults: FaultState, duration_s: float,
@@ -337,27 +422,23 @@ class RecoveryNode(Node):
                                   hold_commands(self._vehicle, faults, state, z_ref), dt)
         return state
 
-    def _plan_worker(self, job: int, cancel: threading.Event, state: np.ndarray,
-                     lead_s: float, goal: np.ndarray, faults: FaultState,
-                     settings: PlannerSettings, setup_args: dict) -> None:
+    def _plan_worker(self, job: int, cancel: threading.Event, kind: str, start_s: float,
+                     prepare, settings: PlannerSettings) -> None:
         try:
-            start = self.predict_start(state, faults, lead_s, setup_args['dt'])
-            # The plan holds the depth measured at the fault, as the node's depth hold does.
-            start[2] = state[2]
-            setup = RolloutSetup(self._vehicle, faults, tuple(start), tuple(goal[:2]),
-                                 **setup_args)
-            plan = plan_recovery(setup, settings, cancel=cancel,
+            setup, initial = prepare()
+            plan = plan_recovery(setup, settings, cancel=cancel, initial=initial,
                                  progress=lambda report: self._on_progress(job, report))
         except RecoveryInfeasible as error:
-            self._finish_job(job, None, f'infeasible: {error}')
+            self._finish_job(job, kind, None, start_s, f'infeasible: {error}')
             return
         except Exception as error:  # noqa: B902 - the node must outlive any worker failure
-            self.get_logger().error(f'planning failed: {type(error).__name__}: {error}')
-            self._finish_job(job, None, f'planning error: {type(error).__name__}: {error}')
+            self.get_logger().error(f'{kind} failed: {type(error).__name__}: {error}')
+            self._finish_job(job, kind, None, start_s,
+                             f'planning error: {type(error).__name__}: {error}')
             return
         if cancel.is_set():
             return   # superseded by a newer fault set; that job reports
-        self._finish_job(job, plan, '')
+        self._finish_job(job, kind, plan, start_s, '')
 
     def _on_progress(self, job: int, report: SearchProgress) -> None:
         with self._lock:
@@ -368,46 +449,87 @@ class RecoveryNode(Node):
                               'elapsed_s': report.elapsed_s}
         self._publish_status()
 
-    def _finish_job(self, job: int, plan: RecoveryPlan | None, failure: str) -> None:
+    def _finish_job(self, job: int, kind: str, plan: RecoveryPlan | None, start_s: float,
+                    failure: str) -> None:
         with self._lock:
             if job != self._job:
                 return
-            self._plan = plan
-            start_s = self._plan_start_s
+            if kind == 'replan':
+                self._replan_active = False
+                if plan is not None:
+                    self._pending = (plan, start_s)
+            else:
+                self._plan = plan
+                if plan is not None:
+                    self._mission_end_s = start_s + plan.setup.horizon
         if plan is None:
-            self._set_mode('failed', failure)
+            if kind == 'replan':
+                self.get_logger().warn(f'replan failed, the running plan goes on: {failure}')
+            else:
+                self._set_mode('failed', failure)
             return
-        now = self._now_s()
-        late = now - start_s
+        self._library.add(plan.setup, plan.theta)
+        late = self._now_s() - start_s
         self.get_logger().info(
-            f'plan ready: selected rank {plan.selected_rank} of {len(plan.table.candidates)}, '
-            f'{plan.generations} generations ({plan.stop_reason}), '
-            f'{plan.timings["total_s"]:.2f} s, predicted final error '
+            f'{kind} ready: selected rank {plan.selected_rank} of '
+            f'{len(plan.table.candidates)}, {plan.generations} generations '
+            f'({plan.stop_reason}), {plan.timings["total_s"]:.2f} s, predicted final error '
             f'{plan.predicted_final_error:.3f} m' +
             (f'; {late:.2f} s late on the predicted start' if late > 0 else ''))
-        self._publish_plan(plan, start_s)
-        self._set_mode('executing', f'plan starts at t = {start_s:.2f} s')
+        if kind == 'plan':
+            self._publish_plan(plan, start_s)
+            self._set_mode('executing', f'plan starts at t = {start_s:.2f} s')
 
     # Outputs ----------------------------------------------------------------------------
     def _control_step(self) -> None:
+        now = self._now_s()
+        swapped = None
         with self._lock:
+            if self._pending is not None and now >= self._pending[1]:
+                self._plan, self._plan_start_s = self._pending
+                swapped, self._pending = self._pending, None
+                self._replans += 1
             mode, plan, start_s = self._mode, self._plan, self._plan_start_s
             odometry, faults, depth = self._odometry, self._faults, self._hold_depth
+            busy = self._replan_active or self._pending is not None
+        if swapped is not None:
+            self._publish_plan(*swapped)
         if mode == 'idle':
             return
         command = np.zeros(self._n)
         if mode in ('planning', 'executing') and odometry is not None:
             command = hold_commands(self._vehicle, faults, odometry[1], depth)
         if mode == 'executing' and plan is not None:
-            t = self._now_s() - start_s
-            if t >= plan.setup.horizon:
+            t = now - start_s
+            if t >= plan.setup.horizon and not busy:
                 self._set_mode('done', f'plan finished; distance to goal '
                                        f'{self._distance_to_goal():.3f} m')
                 command[:] = 0.0
-            elif t >= 0.0:
+            elif 0.0 <= t < plan.setup.horizon:
                 command[list(plan.setup.driven)] = plan.driven_commands(t)
+                if not busy:
+                    self._check_replan(now, t, plan, odometry)
         self._setpoints_pub.publish(conversions.array_msg(command, self._vehicle.thruster_names))
         self._publish_status()
+
+    def _check_replan(self, now: float, t: float, plan: RecoveryPlan, odometry) -> None:
+        """Start a replan when the period has passed or the vehicle left the predicted path."""
+        with self._lock:
+            mission_end, last = self._mission_end_s, self._last_replan_s
+            first_start = mission_end - (plan.setup.horizon if self._replans == 0 else math.nan)
+        if not now < mission_end:
+            return
+        period = self._values['replan_period_s']
+        since = now - (last if math.isfinite(last) else first_start)
+        if period > 0.0 and since >= period:
+            self._start_replan('period')
+            return
+        threshold = self._values['replan_deviation_m']
+        if threshold > 0.0 and odometry is not None:
+            k = min(len(plan.predicted_states) - 1, max(0, int(round(t / plan.setup.dt))))
+            deviation = float(np.linalg.norm(odometry[1][:2] - plan.predicted_states[k, :2]))
+            if deviation > threshold:
+                self._start_replan(f'deviation {deviation:.2f} m')
 
     def _distance_to_goal(self) -> float:
         with self._lock:
@@ -420,7 +542,7 @@ class RecoveryNode(Node):
         with self._lock:
             changed = mode != self._mode or reason != self._reason
             self._mode, self._reason = mode, reason
-            if mode != 'planning':
+            if mode != 'planning' and not self._replan_active:
                 self._progress = {}
         if changed:
             log = self.get_logger().error if mode == 'failed' else self.get_logger().info
@@ -436,7 +558,9 @@ class RecoveryNode(Node):
             self._last_status_wall = wall
             payload = {'state': self._mode, 'reason': self._reason,
                        'faults': [self._faults.kind(i) for i in range(self._n)],
-                       'plan_start_s': self._plan_start_s, **self._progress}
+                       'plan_start_s': self._plan_start_s, 'replans': self._replans,
+                       'replanning': self._replan_active or self._pending is not None,
+                       'last_replan_reason': self._last_replan_reason, **self._progress}
             plan = self._plan
         payload['time_s'] = self._now_s()
         payload['distance_to_goal_m'] = self._distance_to_goal()

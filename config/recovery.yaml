@@ -25,6 +25,11 @@ recovery_node:
     min_separation_m: 0.1       # distinct candidates [ours], see core/planner.py
     covariance_metric: product  # eq. (4) [paper]
     seed: 0
-    threads: 2                  # this machine has 2 cores
+    threads: 1                  # leave a core to the executor and DDS (see the node's docs)
+    replan_period_s: 0.0        # 0 = the paper's single open-loop plan; 5.0 in bench_replan.py
+    replan_deviation_m: 0.0     # 0 = off
+    min_replan_horizon_s: 10.0  # [ours]
+    warm_start: true
+    plan_library_size: 50
     control_rate_hz: 10.0       # setpoint rate [ours]
     status_rate_hz: 5.0

@@ -146,7 +146,9 @@ def check_feasible(setup: RolloutSetup) -> None:
 
     Criterion: the (X, Y, N) rows of B over the driven thrusters have rank >= 2 — a force and
     an independent yaw moment (or two forces), so the vehicle can both push and turn toward
-    any point of the plane. One off-centre surge thruster qualifies; no thruster does not.
+    any point of the plane. One surge thruster with the sway thruster qualifies (the paper's
+    case); one thruster alone does not: its force and moment come in a fixed ratio, like a car
+    with its steering locked, which retraces the same circle forward and backward.
     """
     if not setup.driven:
         raise RecoveryInfeasible('no usable horizontal thruster is left')

@@ -97,6 +97,7 @@ class SearchProgress:
     best_cost: float
     evaluations: int
     elapsed_s: float
+    best_x: np.ndarray | None = None   # the best parameters so far (a copy)
 
 
 @dataclass(frozen=True)
@@ -171,8 +172,10 @@ def differential_evolution(objective: Objective, bounds: np.ndarray,
         history.append(float(costs.min()))
         island_history.append(costs.min(axis=1))
         if progress is not None:
+            flat = int(costs.argmin())
             progress(SearchProgress(generation, history[-1], evaluations,
-                                    time.perf_counter() - started))
+                                    time.perf_counter() - started,
+                                    population.reshape(-1, dimension)[flat].copy()))
         if generation >= settings.stall_generations:
             before = island_history[-1 - settings.stall_generations]
             now = island_history[-1]
