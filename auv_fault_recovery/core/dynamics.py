@@ -47,6 +47,12 @@ def skew(a: np.ndarray) -> np.ndarray:
                      [-a[1], a[0], 0.0]])
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Return a x b for 3-vectors (np.cross costs ten times more on such small vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def rigid_body_mass_matrix(mass: float, inertia_cog: np.ndarray, r_g: np.ndarray) -> np.ndarray:
     """Return M_RB about the body origin, CoG at r_g (Fossen 2011, eq. 3.44)."""
     s_rg = skew(r_g)
@@ -123,7 +129,7 @@ def restoring_forces(rotation: np.ndarray, weight: float, buoyancy: float, r_g: 
     down_in_body = rotation.T @ np.array([0.0, 0.0, 1.0])
     f_g = weight * down_in_body
     f_b = -buoyancy * down_in_body
-    return -np.concatenate([f_g + f_b, np.cross(r_g, f_g) + np.cross(r_b, f_b)])
+    return -np.concatenate([f_g + f_b, cross3(r_g, f_g) + cross3(r_b, f_b)])
 
 
 def kinetic_energy(mass_matrix: np.ndarray, nu: np.ndarray) -> float:
