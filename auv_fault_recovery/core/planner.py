@@ -29,6 +29,11 @@ plan_recovery() is what the recovery node runs in its worker thread:
      every candidate, so their differences are the policies', not the draws') and the
      covariance scoring (robustness.py);
   5. the plan: the selected parameters, their setpoints u(t_k) and the predicted path.
+
+One safeguard beyond the paper: a candidate whose noiseless run ends farther than `near_m`
+from the target cannot be selected while another one gets there (all can, when none does).
+Without it, a policy that reliably stops 1 m short has a small covariance and won the
+selection on one seed of five in bench_recovery.py; the paper's top policies all reached.
 """
 
 from dataclasses import dataclass, field
@@ -219,10 +224,13 @@ def plan_recovery(setup: RolloutSetup, settings: PlannerSettings = PlannerSettin
     noisy_done = time.perf_counter()
 
     finals = noisy.final_state[:, :2].reshape(len(chosen), runs, 2)
+    noiseless_errors = np.linalg.norm(
+        recorded.final_state[chosen, :2] - np.array(setup.target), axis=1)
     table = score_candidates(finals, noisy.time_to_target.reshape(len(chosen), runs),
                              np.array(setup.target), setup.horizon, setup.tolerance,
                              settings.alpha, costs=pool_costs[chosen],
-                             metric=settings.covariance_metric, near=settings.near_m)
+                             metric=settings.covariance_metric, near=settings.near_m,
+                             eligible=noiseless_errors <= settings.near_m)
     selected = chosen[table.selected]
     finished = time.perf_counter()
     noisy_paths = None

@@ -104,22 +104,26 @@ class RobustnessTable:
 
 
 def select(reward_normalised: np.ndarray, covariance_normalised: np.ndarray,
-           alpha: float) -> int:
-    """Return the index with the lowest alpha R^ + (1 - alpha) C^ (first one on ties)."""
+           alpha: float, eligible: np.ndarray | None = None) -> int:
+    """Return the eligible index with the lowest alpha R^ + (1 - alpha) C^ (first on ties)."""
     score = alpha * np.asarray(reward_normalised) + (1.0 - alpha) * \
         np.asarray(covariance_normalised)
+    if eligible is not None and np.any(eligible):
+        score = np.where(eligible, score, np.inf)
     return int(np.argmin(score))
 
 
 def score_candidates(final_positions: np.ndarray, time_to_target: np.ndarray,
                      target: np.ndarray, horizon: float, tolerance: float, alpha: float,
                      costs: np.ndarray | None = None, metric: str = 'product',
-                     near: float = 0.2) -> RobustnessTable:
+                     near: float = 0.2, eligible: np.ndarray | None = None) -> RobustnessTable:
     """
     Score n candidates from their noisy outcomes; pure, independent of the vehicle.
 
     final_positions: (n, M, 2) final (x, y) of each noisy run, candidates in noiseless rank
     order. time_to_target: (n, M), inf where the run never came within tolerance.
+    eligible: optional (n,) mask of the candidates that may be selected (all when None or
+    when none is).
     """
     final_positions = np.asarray(final_positions, dtype=float)
     if final_positions.ndim != 3 or final_positions.shape[2] != 2:
@@ -153,7 +157,8 @@ def score_candidates(final_positions: np.ndarray, time_to_target: np.ndarray,
         share_within_near=float(np.mean(errors[p] <= near)),
         mean_final_error=float(errors[p].mean()), mean_time_to_target=float(times[p].mean()),
         covariance=covariances[p], final_positions=final_positions[p]) for p in range(n))
-    sweep = tuple((a, select(reward_hat, covariance_hat, a) + 1) for a in ALPHA_SWEEP)
+    sweep = tuple((a, select(reward_hat, covariance_hat, a, eligible) + 1)
+                  for a in ALPHA_SWEEP)
     return RobustnessTable(candidates=rows, alpha=float(alpha),
-                           selected=select(reward_hat, covariance_hat, alpha),
+                           selected=select(reward_hat, covariance_hat, alpha, eligible),
                            alpha_sweep=sweep)

@@ -145,3 +145,18 @@ def test_invalid_arguments_are_rejected(kwargs: dict, match: str) -> None:
         score_candidates(**arguments)
     with pytest.raises(ValueError, match='at least 2'):
         score_candidates(np.zeros((2, 1, 2)), np.zeros((2, 1)), TARGET, 60.0, 0.02, 0.5)
+
+
+def test_ineligible_candidates_are_never_selected_unless_all_are() -> None:
+    rng = np.random.default_rng(5)
+    finals = rng.normal(0.0, 1.0, size=(3, 30, 2)) * np.array([1.0, 0.01, 0.5])[:, None, None]
+    times = np.full((3, 30), np.inf)
+    free = score_candidates(finals, times, TARGET, 60.0, 0.02, alpha=0.0)
+    assert free.selected == 1                    # the tightest spread
+    masked = score_candidates(finals, times, TARGET, 60.0, 0.02, alpha=0.0,
+                              eligible=np.array([True, False, True]))
+    assert masked.selected == 2
+    assert all(rank != 2 for _, rank in masked.alpha_sweep)
+    nobody = score_candidates(finals, times, TARGET, 60.0, 0.02, alpha=0.0,
+                              eligible=np.zeros(3, dtype=bool))
+    assert nobody.selected == free.selected
