@@ -1,0 +1,60 @@
+# fault_monitor_node parameters (ros2 run ... --ros-args --params-file config/fault_monitor.yaml).
+# The same defaults are in auv_fault_recovery/core/fault_detection.py (DetectorConfig); a test
+# keeps the two in step. Thrust levels are fractions of each thruster's max thrust (90 N on
+# Girona 500, config/girona500.yaml); a command c gives |c| c of it (0.2 -> 0.04, 0.5 -> 0.25).
+# Tuned with bench/bench_fdi.py: 50 Hz samples, 1 N feedback noise and 0.02 command noise (the
+# mock vehicle's defaults); at these values a dead thruster at commands >= 0.2 is isolated in
+# 0.25 s (p95; target 0.5 s) and 10 min of nominal flight raise no alarm, the largest residual
+# of a healthy thruster reaching about half its threshold.
+fault_monitor_node:
+  ros__parameters:
+    # Vehicle model YAML; empty: the bundled config/girona500.yaml. Read-only.
+    vehicle_config: ''
+    # Absolute part of the residual threshold. 0.02 = 1.8 N: about 6 standard deviations of the
+    # filtered 1 N feedback noise (0.31 N), and half the 0.04 that a dead thruster at command
+    # 0.2 leaves (the target's lowest command). PX4's 0.2 (shared/REFERENCE.md) is its
+    # throttle guard (FD_ACT_MOT_THR), not a residual threshold: see `guard`.
+    residual_threshold: 0.02
+    # Relative part, fraction of the expected thrust: tolerates a thrust-model mismatch up to
+    # ~15 % (the mock vehicle's thrust_scale) and still sees a loss of ~25 % or more at full
+    # command. The shape threshold = offset + factor * expected is that of PX4's undercurrent
+    # test (FD_ACT_LOW_OFF, FD_ACT_MOT_C2T).
+    relative_threshold: 0.2
+    # Guarded time the test must fail before a thruster is isolated: PX4's motor-failure
+    # timeout, FD_ACT_MOT_TOUT = 100 ms; 5 samples at 50 Hz.
+    persistence_s: 0.1
+    # Low-pass time constant of the residual: half the 0.2 s rotor lag, so a dead thruster's
+    # residual crosses the threshold within ~0.15 s; averages ~10 samples of noise at 50 Hz.
+    # 0.15 s costs 0.1 s more latency in the bench for no fewer false alarms.
+    filter_time_constant_s: 0.1
+    # Evidence only while the expected or the measured thrust is at least 3 % of max (command
+    # ~0.17): just under the 0.04 of the target's command 0.2 (PX4's FD_ACT_MOT_THR is 0.2 of
+    # throttle), and 8 filtered-noise standard deviations above zero, so that noise alone never
+    # opens it. Below it the evidence is held, neither grown nor reset.
+    guard: 0.03
+    # A fault clears after 1 s of guarded time with the residual below half the threshold
+    # (and the healthy model decisively better than the fault's): 5 rotor time constants, long
+    # enough that a thruster passing through a good moment does not flicker.
+    clear_time_s: 1.0
+    clear_fraction: 0.5
+    # Commands and feedback may be paired up to two samples (40 ms at 50 Hz) off in time: one
+    # for the arrival order of the two topics, one for a sample dropped or timed on a stale
+    # clock. A residual of delta |de/dt| is then tolerated (without it a surge reversal with one
+    # sample off reaches the threshold).
+    timing_tolerance_s: 0.04
+    # Samples further apart (and feedback with a command older than this) restart the
+    # prediction: 25 samples at 50 Hz, more than the link should ever lose.
+    max_gap_s: 0.5
+    # No evidence for 3 rotor time constants (0.6 s) after a (re)start: the prediction starts
+    # from the rotor speed the noisy thrust implies, and its error decays to 5 % by then.
+    settle_time_s: 0.6
+    # Forgetting time constant of the least-squares fault estimate: 100 samples at 50 Hz, 10
+    # rotor time constants; long enough to tell a stuck rotor from a partial one once the
+    # command moves, short enough to follow a thruster that changes.
+    estimation_window_s: 2.0
+    # A published efficiency or stuck command is re-published when the estimate moves by more
+    # than 0.1 (and a partial or inverted efficiency under 0.1 is reported as dead): finer
+    # changes would make the recovery node re-plan for nothing.
+    update_tolerance: 0.1
+    # /diagnostics period, s of the node clock: the 1 Hz of the topic contract. Read-only.
+    diagnostics_period_s: 1.0

@@ -1,0 +1,494 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Topic-level tests of fault_monitor_node: the console script on loopback DDS, probed with rclpy.
+
+The monitor runs with use_sim_time in a namespace of its own. A synthetic vehicle in the probe
+publishes /clock, thruster_commands and thruster_feedback one 50 Hz sim step per tick of a wall
+timer (faster than real time), generated with the core thruster model (saturation, exact rotor
+lag, thruster_forces) and the mock vehicle's noise, so these tests do not depend on the mock
+vehicle; the last test runs the two nodes together. Latencies are measured in sim time: the
+synthetic vehicle's clock when the report arrives.
+"""
+
+from collections.abc import Callable
+from collections.abc import Iterator
+import math
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import threading
+from typing import Any
+
+from auv_fault_recovery import conversions
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.fault_detection import DetectorConfig
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.rollout import saturate, thruster_forces
+from auv_fault_recovery.core.vehicle import load_default_vehicle
+import numpy as np
+import pytest
+from repo_paths import console_script
+from repo_paths import REPO_ROOT
+import yaml
+
+NODE = 'fault_monitor_node'
+VEHICLE = load_default_vehicle()
+N = VEHICLE.thruster_count
+DT = 0.02                   # s of sim time per step: the mock vehicle's 50 Hz
+TICK_S = 0.005              # wall s per step: 4x real time
+THRUST_NOISE = 1.0          # N, the mock vehicle's default thrust_noise_std
+COMMAND_NOISE = 0.02        # the mock vehicle's default command_noise_std
+LATENCY_TARGET_S = 0.5      # sim s, issue #5
+STARTUP_TIMEOUT_S = 30.0
+WAIT_S = 30.0               # wall-time bound of every wait on a condition
+STOP_TIMEOUT_S = 15.0
+
+
+def _ros_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+class NodeProcess:
+    """A console-script node as a subprocess in a namespace, its output in a log file."""
+
+    def __init__(self, node: str, namespace: str, log_path: Path, params: dict) -> None:
+        self.namespace = namespace
+        self.name = f'{namespace}/{node}'
+        self.log_path = log_path
+        cmd = [str(console_script(node)), '--ros-args', '-r', f'__ns:={namespace}']
+        for key, value in params.items():
+            cmd += ['-p', f'{key}:={_ros_value(value)}']
+        self._log = open(log_path, 'w')
+        self.proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=self._log,
+                                     stderr=subprocess.STDOUT)
+
+    def topic(self, name: str) -> str:
+        return f'{self.namespace}/{name}'
+
+    def log(self) -> str:
+        return self.log_path.read_text()
+
+    def stop(self) -> int:
+        """Send SIGINT and return the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise
+        finally:
+            self._log.close()
+
+
+@pytest.fixture
+def start(request, tmp_path: Path, probe) -> Iterator[Callable[..., NodeProcess]]:
+    """Return a function starting a node (default the monitor) in this test's namespace."""
+    started: list[NodeProcess] = []
+    namespace = '/' + re.sub(r'\W', '_', request.node.name).strip('_')[:60]
+
+    def run(node: str = NODE, **params: Any) -> NodeProcess:
+        process = NodeProcess(node, namespace, tmp_path / f'{node}.log', params)
+        started.append(process)
+        assert probe.wait_for_node(process.name, STARTUP_TIMEOUT_S), (
+            f'{process.name} not up (exit {process.proc.poll()}):\n{process.log()}')
+        return process
+
+    yield run
+    for process in started:
+        if process.proc.poll() is None:
+            process.stop()
+
+
+def smooth_commands(seed: int, low: float = 0.2) -> Callable[[float], np.ndarray]:
+    """Return c(t): every thruster between `low` and its limit, smoothly, with a fixed sign."""
+    rng = np.random.default_rng(seed)
+    sign = rng.choice([-1.0, 1.0], N)
+    limit = np.where(sign > 0, VEHICLE.command_max, -VEHICLE.command_min)
+    omega = rng.uniform(0.5, 1.5, N)
+    phase = rng.uniform(0.0, 2.0 * math.pi, N)
+
+    def command(t: float) -> np.ndarray:
+        return sign * (low + (limit - low) * (0.5 + 0.5 * np.sin(omega * t + phase)))
+    return command
+
+
+def wandering_commands(seed: int) -> Callable[[float], np.ndarray]:
+    """Return c(t) over the whole range: sums of sines through zero plus steps every few s."""
+    rng = np.random.default_rng(seed)
+    omega = rng.uniform(0.1, 2.0, (3, N))
+    phase = rng.uniform(0.0, 2.0 * math.pi, (3, N))
+    steps = rng.uniform(-1.0, 1.0, (100, N))
+
+    def command(t: float) -> np.ndarray:
+        waves = np.sum(np.sin(omega * t + phase), axis=0) / 3.0
+        return 0.6 * waves + 0.5 * steps[int(t // 3.0) % len(steps)]
+    return command
+
+
+class SyntheticVehicle:
+    """
+    /clock, thruster_commands and thruster_feedback from the core thruster model.
+
+    One sim step per tick of a wall timer of the probe's node, in the mock vehicle's order:
+    /clock, then the noisy commands after saturation, then the measured thrust. Also records
+    the `thruster_faults` messages with the sim time at which each arrived.
+    """
+
+    def __init__(self, probe, namespace: str, command: Callable[[float], np.ndarray],
+                 seed: int = 0) -> None:
+        from rclpy.qos import qos_profile_sensor_data
+        from rclpy.qos import QoSProfile
+        from rclpy.qos import ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64MultiArray
+
+        self.probe = probe
+        self.namespace = namespace
+        self._command = command
+        self._rng = np.random.default_rng(seed)
+        self._lock = threading.Lock()
+        self._rotors = np.zeros(N)
+        self._gain = dynamics.rotor_lag_gain(DT, VEHICLE.thruster_time_constant)
+        self._steps = 0
+        self._running = False
+        self._fault = FaultState.healthy(N)
+        self._fault_time = math.inf
+        self.faults: list[tuple[float, FaultState]] = []
+        node = probe.node
+        self._clock_msg = Clock
+        self.clock_pub = node.create_publisher(
+            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self.commands_pub = node.create_publisher(
+            Float64MultiArray, f'{namespace}/thruster_commands', qos_profile_sensor_data)
+        self.feedback_pub = node.create_publisher(
+            Float64MultiArray, f'{namespace}/thruster_feedback', qos_profile_sensor_data)
+        node.create_subscription(Float64MultiArray, f'{namespace}/thruster_faults',
+                                 self._on_faults, latched_qos())
+        self._timer = node.create_timer(TICK_S, self._tick)
+
+    @property
+    def sim_time(self) -> float:
+        with self._lock:
+            return self._steps * DT
+
+    def connected(self) -> bool:
+        """Return True once the monitor subscribes to both inputs and its first report is in."""
+        node = self.probe.node
+        return node.count_subscribers(f'{self.namespace}/thruster_commands') >= 1 and \
+            node.count_subscribers(f'{self.namespace}/thruster_feedback') >= 1 and \
+            bool(self.faults)
+
+    def start(self) -> None:
+        assert self.probe.wait_for(self.connected, WAIT_S), 'the monitor is not connected'
+        with self._lock:
+            self._running = True
+
+    def stop(self) -> None:
+        with self._lock:
+            self._running = False
+
+    def inject(self, fault: FaultState, at: float) -> None:
+        """Make `fault` the truth from sim time `at` on."""
+        with self._lock:
+            self._fault, self._fault_time = fault, at
+
+    def wait_until(self, sim_time: float) -> bool:
+        return self.probe.wait_for(lambda: self.sim_time >= sim_time, WAIT_S)
+
+    def reports(self) -> list:
+        with self.probe.condition:
+            return list(self.faults)
+
+    def wait_for_report(self, predicate: Callable[[FaultState], bool]) -> tuple | None:
+        """Wait for a report satisfying predicate; return (sim time, faults) or None."""
+        def found() -> tuple | None:
+            return next(((t, f) for t, f in self.faults if predicate(f)), None)
+        with self.probe.condition:
+            self.probe.condition.wait_for(lambda: found() is not None, WAIT_S)
+            return found()
+
+    def _on_faults(self, msg) -> None:
+        faults = conversions.fault_state_from_msg(msg, N)
+        with self.probe.condition:
+            self.faults.append((self.sim_time, faults))
+            self.probe.condition.notify_all()
+
+    def _tick(self) -> None:
+        with self._lock:
+            if not self._running:
+                return
+            t = self._steps * DT
+            fault = self._fault if t >= self._fault_time else FaultState.healthy(N)
+            noisy = self._command(t) + self._rng.normal(0.0, COMMAND_NOISE, N)
+            sent = np.clip(noisy, VEHICLE.command_min, VEHICLE.command_max)
+            self._rotors = self._rotors + self._gain * (saturate(VEHICLE, fault, noisy) -
+                                                        self._rotors)
+            thrust = thruster_forces(VEHICLE, fault, self._rotors) + \
+                self._rng.normal(0.0, THRUST_NOISE, N)
+            self._steps += 1
+            nanoseconds = int(round(self._steps * DT * 1e9))
+        clock = self._clock_msg()
+        clock.clock.sec, clock.clock.nanosec = divmod(nanoseconds, 1_000_000_000)
+        self.clock_pub.publish(clock)
+        self.commands_pub.publish(conversions.array_msg(sent, VEHICLE.thruster_names))
+        self.feedback_pub.publish(conversions.array_msg(thrust, VEHICLE.thruster_names))
+
+
+def latched_qos():
+    from rclpy.qos import DurabilityPolicy
+    from rclpy.qos import QoSProfile
+    from rclpy.qos import ReliabilityPolicy
+
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def set_parameters(probe, node_name: str, atomically: bool = False, **values: Any) -> list:
+    """Set parameters through a node's parameter services; return the results."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, node_name)
+    assert client.wait_for_services(timeout_sec=STARTUP_TIMEOUT_S)
+    parameters = [Parameter(k, value=v) for k, v in values.items()]
+    future = client.set_parameters_atomically(parameters) if atomically else \
+        client.set_parameters(parameters)
+    assert probe.wait_for(future.done, WAIT_S), 'no answer from the parameter service'
+    result = future.result()
+    return [result.result] if atomically else list(result.results)
+
+
+def get_parameter(probe, node_name: str, name: str) -> Any:
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, node_name)
+    assert client.wait_for_services(timeout_sec=STARTUP_TIMEOUT_S)
+    future = client.get_parameters([name])
+    assert probe.wait_for(future.done, WAIT_S), 'no answer from the parameter service'
+    return parameter_value_to_python(future.result().values[0])
+
+
+def diagnostics_inbox(probe):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    return probe.subscribe('/diagnostics', DiagnosticArray)
+
+
+def ours(arrays: list) -> list:
+    """Return the diagnostic arrays of a fault monitor (one status per thruster)."""
+    return [a for a in arrays if a.status and a.status[0].name.startswith(f'{NODE}: thruster ')]
+
+
+def wait_until_monitoring(inbox) -> bool:
+    """
+    Wait for diagnostics showing that the monitor predicts thrust from samples it gets.
+
+    Discovery can take seconds under load; a fault injected before the samples flow would be
+    found late for reasons that have nothing to do with the detector.
+    """
+    def monitoring(arrays: list) -> bool:
+        return any(float(kv.value) != 0.0 for a in ours(arrays) for s in a.status
+                   for kv in s.values if kv.key == 'expected_thrust')
+    return inbox.wait_for(monitoring, WAIT_S)
+
+
+def run_dead_thruster(probe, monitor: NodeProcess, thruster: int, seed: int) -> tuple:
+    """Stream, kill `thruster` once monitored; return (driver, fault time, first report)."""
+    inbox = diagnostics_inbox(probe)
+    driver = SyntheticVehicle(probe, monitor.namespace, smooth_commands(seed), seed=seed)
+    driver.start()
+    assert driver.reports()[0][1].is_healthy, 'the first report must be all healthy'
+    assert wait_until_monitoring(inbox), f'the monitor gets no samples:\n{monitor.log()}'
+    # After settle_time_s: the detector takes no evidence just after its first sample.
+    fault_time = driver.sim_time + DetectorConfig().settle_time_s + 0.5
+    driver.inject(FaultState.with_dead(N, [thruster]), at=fault_time)
+    report = driver.wait_for_report(lambda f: not f.is_healthy)
+    assert report is not None, f'no fault reported:\n{monitor.log()}'
+    return driver, fault_time, report
+
+
+# --- Detection and isolation ----------------------------------------------------------------
+
+@pytest.mark.parametrize('thruster', [0, 2, 4])
+def test_dead_thruster_reported_within_half_a_second(start, probe, thruster: int) -> None:
+    monitor = start(use_sim_time=True)
+    driver, fault_time, (reported_at, faults) = run_dead_thruster(probe, monitor, thruster,
+                                                                  seed=thruster)
+    driver.stop()
+    assert faults == FaultState.with_dead(N, [thruster]), \
+        f'expected exactly {VEHICLE.thruster_names[thruster]} dead, got {faults}'
+    assert fault_time < reported_at <= fault_time + LATENCY_TARGET_S
+    assert monitor.stop() == 0
+
+
+def test_nominal_stream_reports_no_fault(start, probe) -> None:
+    monitor = start(use_sim_time=True)
+    driver = SyntheticVehicle(probe, monitor.namespace, wandering_commands(seed=21), seed=21)
+    driver.start()
+    assert driver.wait_until(40.0)
+    driver.stop()
+    reports = driver.reports()
+    assert reports and all(faults.is_healthy for _, faults in reports), reports
+    assert 'thruster faults at' not in monitor.log()
+    assert monitor.stop() == 0
+
+
+def test_late_subscriber_gets_the_last_fault(start, probe) -> None:
+    from std_msgs.msg import Float64MultiArray
+
+    monitor = start(use_sim_time=True)
+    driver, _, (_, faults) = run_dead_thruster(probe, monitor, thruster=1, seed=5)
+    driver.stop()
+    late = probe.subscribe(monitor.topic('thruster_faults'), Float64MultiArray, latched_qos())
+    assert late.wait_for_count(1, WAIT_S), 'a late subscriber got nothing'
+    assert conversions.fault_state_from_msg(late.snapshot()[-1], N) == faults
+    assert faults == FaultState.with_dead(N, [1])
+
+
+# --- Robustness -----------------------------------------------------------------------------
+
+def test_malformed_input_is_ignored_and_the_node_lives_on(start, probe) -> None:
+    from std_msgs.msg import Float64MultiArray
+
+    monitor = start(use_sim_time=True)
+    inbox = diagnostics_inbox(probe)
+    driver = SyntheticVehicle(probe, monitor.namespace, smooth_commands(seed=8), seed=8)
+    driver.start()
+    assert wait_until_monitoring(inbox)
+    bad = [(driver.commands_pub, [0.1] * (N - 1)), (driver.commands_pub, [math.nan] * N),
+           (driver.feedback_pub, [1.0] * (N + 2)), (driver.feedback_pub, [math.inf] * N),
+           (driver.feedback_pub, [])]
+    for publisher, data in bad * 5:
+        publisher.publish(Float64MultiArray(data=data))
+    driver.inject(FaultState.with_dead(N, [3]), at=driver.sim_time + 1.0)
+    report = driver.wait_for_report(lambda f: not f.is_healthy)
+    driver.stop()
+    assert report is not None and report[1] == FaultState.with_dead(N, [3])
+    assert monitor.proc.poll() is None
+    assert probe.wait_for_node(monitor.name, STARTUP_TIMEOUT_S)
+    log = monitor.log()
+    assert 'thruster_commands: message ignored' in log
+    assert 'thruster_feedback: message ignored' in log
+    assert monitor.stop() == 0
+
+
+def test_diagnostics_one_status_per_thruster(start, probe) -> None:
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    monitor = start(use_sim_time=True)
+    prefix = f'{NODE}: thruster '
+    inbox = diagnostics_inbox(probe)
+    driver, _, _ = run_dead_thruster(probe, monitor, thruster=0, seed=9)
+    assert inbox.wait_for(
+        lambda msgs: any(m.status[0].level == DiagnosticStatus.ERROR for m in ours(msgs)),
+        WAIT_S), 'no diagnostics reporting the dead thruster'
+    driver.stop()
+    arrays = ours(inbox.snapshot())
+    for array in arrays:
+        assert [s.name for s in array.status] == [prefix + n for n in VEHICLE.thruster_names]
+        for status in array.status:
+            keys = {kv.key for kv in status.values}
+            assert {'residual', 'threshold', 'efficiency', 'detector_state'} <= keys
+    last = arrays[-1].status
+    assert last[0].level == DiagnosticStatus.ERROR and last[0].message == 'dead'
+    assert all(s.level == DiagnosticStatus.OK and s.message == 'healthy' for s in last[1:])
+    assert all(s.level == DiagnosticStatus.OK for s in arrays[0].status)
+    assert monitor.stop() == 0
+
+
+def test_parameters_validated_in_range_and_applied(start, probe) -> None:
+    monitor = start(use_sim_time=True)
+    [rejected] = set_parameters(probe, monitor.name, residual_threshold=2.0)
+    assert not rejected.successful and rejected.reason
+    [accepted] = set_parameters(probe, monitor.name, residual_threshold=0.05)
+    assert accepted.successful, accepted.reason
+    assert get_parameter(probe, monitor.name, 'residual_threshold') == 0.05
+    [read_only] = set_parameters(probe, monitor.name, vehicle_config='/nonexistent.yaml')
+    assert not read_only.successful
+    assert 'residual_threshold=0.05' in monitor.log()
+    assert probe.wait_for_node(monitor.name, STARTUP_TIMEOUT_S)
+    assert monitor.stop() == 0
+
+
+def test_sigint_exits_with_code_zero_while_busy(start, probe) -> None:
+    monitor = start(use_sim_time=True)
+    driver = SyntheticVehicle(probe, monitor.namespace, wandering_commands(seed=4), seed=4)
+    driver.start()
+    assert driver.wait_until(2.0)
+    assert monitor.stop() == 0
+    driver.stop()
+    assert probe.wait_for_node_gone(monitor.name, STARTUP_TIMEOUT_S)
+
+
+def test_params_file_has_the_core_defaults() -> None:
+    """config/fault_monitor.yaml lists every parameter, as floats, at DetectorConfig's values."""
+    data = yaml.safe_load((REPO_ROOT / 'config' / 'fault_monitor.yaml').read_text())
+    params = data[NODE]['ros__parameters']
+    defaults = DetectorConfig()
+    detector_keys = set(params) - {'vehicle_config', 'diagnostics_period_s'}
+    assert detector_keys == set(defaults.__dataclass_fields__)
+    for name in detector_keys:
+        assert isinstance(params[name], float), f'{name} must be written as a float'
+        assert params[name] == getattr(defaults, name), name
+    assert params['vehicle_config'] == '' and params['diagnostics_period_s'] == 1.0
+
+
+# --- End to end with the mock vehicle --------------------------------------------------------
+
+def test_dead_thruster_injected_in_the_mock_vehicle_is_reported(start, probe) -> None:
+    """The mock flies toward a far goal; surge_port is killed through its parameter service."""
+    from rosgraph_msgs.msg import Clock
+
+    clock = probe.subscribe('/clock', Clock)
+    diagnostics = diagnostics_inbox(probe)
+    vehicle = start('mock_vehicle_node', real_time_factor=4.0, publish_clock=True,
+                    goal_x=100.0)
+    monitor = start(use_sim_time=True)
+    reports: list = []
+
+    def sim_now() -> float:
+        msgs = clock.messages
+        return msgs[-1].clock.sec + msgs[-1].clock.nanosec * 1e-9 if msgs else 0.0
+
+    def on_faults(msg) -> None:
+        with probe.condition:
+            reports.append((sim_now(), conversions.fault_state_from_msg(msg, N)))
+            probe.condition.notify_all()
+
+    from std_msgs.msg import Float64MultiArray
+    probe.node.create_subscription(Float64MultiArray, monitor.topic('thruster_faults'),
+                                   on_faults, latched_qos())
+    assert probe.wait_for(lambda: bool(reports), WAIT_S)
+    assert wait_until_monitoring(diagnostics), f'the monitor gets no samples:\n{monitor.log()}'
+    fault_time = math.ceil(sim_now()) + 2.0
+    [result] = set_parameters(probe, vehicle.name, atomically=True, fault_thruster=0,
+                              fault_type='dead', fault_start_time=fault_time)
+    assert result.successful, result.reason
+    assert probe.wait_for(lambda: any(not f.is_healthy for _, f in reports), WAIT_S), \
+        f'no fault reported:\n{monitor.log()}\n{vehicle.log()}'
+    reported_at, faults = next((t, f) for t, f in reports if not f.is_healthy)
+    assert faults == FaultState.with_dead(N, [0]), faults
+    assert fault_time < reported_at <= fault_time + LATENCY_TARGET_S, \
+        f'reported at {reported_at:.2f} s for a fault at {fault_time:.2f} s'
+    assert monitor.stop() == 0
+    assert vehicle.stop() == 0
