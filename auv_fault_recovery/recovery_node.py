@@ -106,14 +106,16 @@ PARAMETERS: dict[str, tuple] = {
                 'over 50 ms while planning (test_recovery_node.py).', (1, 64), False),
     'replan_period_s': (0.0, 'Replan from the odometry this often while executing; 0 = off '
                         '(the paper: one open-loop plan).', (0.0, 3600.0), False),
-    'replan_deviation_m': (0.0, 'Replan when the vehicle is this far from the predicted path; '
-                           '0 = off.', (0.0, 1000.0), False),
+    'replan_deviation_m': (0.25, 'Replan when the vehicle is this far from the predicted '
+                           'path; 0 = off (the paper). The default is a safety net just above '
+                           'the 0.2 m success radius.', (0.0, 1000.0), False),
     'min_replan_horizon_s': (10.0, 'A replan plans over the remaining horizon, at least this.',
                              (0.5, 600.0), False),
     'warm_start': (True, 'Seed the search with the running plan (shifted) and with earlier '
                    'plans for the same fault and a similar relative goal.', None, False),
     'plan_library_size': (50, 'Plans kept for warm starts.', (0, 10000), True),
-    'control_rate_hz': (10.0, 'Rate of thruster_setpoints while holding or executing.',
+    'control_rate_hz': (20.0, 'Rate of thruster_setpoints while holding or executing; twice '
+                        'the plan step rate at dt = 0.1 s, so a step starts within 50 ms.',
                         (1.0, 1000.0), True),
     'status_rate_hz': (5.0, 'Highest rate of recovery/status progress messages.', (0.1, 100.0),
                        False),
@@ -506,7 +508,11 @@ class RecoveryNode(Node):
                                        f'{self._distance_to_goal():.3f} m')
                 command[:] = 0.0
             elif 0.0 <= t < plan.setup.horizon:
-                command[list(plan.setup.driven)] = plan.driven_commands(t)
+                # The command of the plan's step k, held over [t_k, t_k + dt) as the planning
+                # model holds it: sampling the continuous policy at the timer's phase instead
+                # would shift every step by up to one control period.
+                k = min(plan.setup.steps - 1, int(math.floor(t / plan.setup.dt + 1e-9)))
+                command[list(plan.setup.driven)] = plan.driven_commands(k * plan.setup.dt)
                 if not busy:
                     self._check_replan(now, t, plan, odometry)
         self._setpoints_pub.publish(conversions.array_msg(command, self._vehicle.thruster_names))

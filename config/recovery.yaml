@@ -27,9 +27,9 @@ recovery_node:
     seed: 0
     threads: 1                  # leave a core to the executor and DDS (see the node's docs)
     replan_period_s: 0.0        # 0 = the paper's single open-loop plan; 5.0 in bench_replan.py
-    replan_deviation_m: 0.0     # 0 = off
+    replan_deviation_m: 0.25    # safety net just above the 0.2 m success radius; 0 = off
     min_replan_horizon_s: 10.0  # [ours]
     warm_start: true
     plan_library_size: 50
-    control_rate_hz: 10.0       # setpoint rate [ours]
+    control_rate_hz: 20.0       # setpoint rate [ours]: 2 per plan step
     status_rate_hz: 5.0
