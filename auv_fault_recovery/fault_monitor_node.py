@@ -31,8 +31,6 @@ diagnostics_period_s of the node clock. Malformed messages get a throttled error
 
 from dataclasses import fields
 import math
-import signal
-import threading
 
 from auv_fault_recovery import conversions
 from auv_fault_recovery.core.fault_detection import CONFIG_RANGES
@@ -41,6 +39,7 @@ from auv_fault_recovery.core.fault_detection import FaultDetector
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.vehicle import default_vehicle_config_path
 from auv_fault_recovery.core.vehicle import load_vehicle_config
+from auv_fault_recovery.node_main import spin_node
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
@@ -48,8 +47,6 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
@@ -250,31 +247,7 @@ class FaultMonitorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until SIGINT or an external shutdown, then shut down in order."""
-    # SIGINT raises KeyboardInterrupt in the main thread; if that happens inside the conversion
-    # of a message rclpy is taking, pybind11 turns it into a RuntimeError ('Unable to convert
-    # call argument', seen under load; cf. ros/joint_state_publisher#117). A handler of ours,
-    # installed before rclpy.init so that rclpy's own handler chains to it, tells the two apart.
-    interrupted = threading.Event()
-
-    def on_sigint(signum: int, frame) -> None:
-        interrupted.set()
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_sigint)
-    rclpy.init(args=args)
-    node: FaultMonitorNode | None = None
-    try:
-        node = FaultMonitorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if not interrupted.is_set():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(FaultMonitorNode, args)
 
 
 if __name__ == '__main__':

@@ -44,6 +44,7 @@ from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.vehicle import default_vehicle_config_path
 from auv_fault_recovery.core.vehicle import load_vehicle_config
 from auv_fault_recovery.core.vehicle import VehicleConfig
+from auv_fault_recovery.node_main import spin_node
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
@@ -52,10 +53,8 @@ from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
@@ -462,17 +461,7 @@ class MockVehicleNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until SIGINT or an external shutdown, then shut down in order."""
-    rclpy.init(args=args)
-    node: MockVehicleNode | None = None
-    try:
-        node = MockVehicleNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(MockVehicleNode, args)
 
 
 if __name__ == '__main__':

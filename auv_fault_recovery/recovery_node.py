@@ -49,13 +49,12 @@ from auv_fault_recovery.core.rollout import batched_rollout, hold_commands, Roll
     simulate_step
 from auv_fault_recovery.core.search import SearchProgress, SearchSettings
 from auv_fault_recovery.core.vehicle import default_vehicle_config_path, load_vehicle_config
+from auv_fault_recovery.node_main import spin_node
 from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, \
     SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -106,9 +105,10 @@ PARAMETERS: dict[str, tuple] = {
                 'over 50 ms while planning (test_recovery_node.py).', (1, 64), False),
     'replan_period_s': (0.0, 'Replan from the odometry this often while executing; 0 = off '
                         '(the paper: one open-loop plan).', (0.0, 3600.0), False),
-    'replan_deviation_m': (0.25, 'Replan when the vehicle is this far from the predicted '
-                           'path; 0 = off (the paper). The default is a safety net just above '
-                           'the 0.2 m success radius.', (0.0, 1000.0), False),
+    'replan_deviation_m': (0.1, 'Replan when the vehicle is this far from the predicted path; '
+                           '0 = off (the paper). Half the 0.2 m success radius: with it the '
+                           'default demo reached the goal on 3 seeds of 3 (0.05 to 0.08 m), '
+                           'without it 1 of 2 at the 0.8 s deadline.', (0.0, 1000.0), False),
     'min_replan_horizon_s': (10.0, 'A replan plans over the remaining horizon, at least this.',
                              (0.5, 600.0), False),
     'warm_start': (True, 'Seed the search with the running plan (shifted) and with earlier '
@@ -615,18 +615,7 @@ class RecoveryNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until SIGINT or an external shutdown, then shut down in order."""
-    rclpy.init(args=args)
-    node: RecoveryNode | None = None
-    try:
-        node = RecoveryNode()
-        node.warm_up()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(RecoveryNode, args, before_spin=lambda node: node.warm_up())
 
 
 if __name__ == '__main__':

@@ -27,7 +27,7 @@ recovery_node:
     seed: 0
     threads: 1                  # leave a core to the executor and DDS (see the node's docs)
     replan_period_s: 0.0        # 0 = the paper's single open-loop plan; 5.0 in bench_replan.py
-    replan_deviation_m: 0.25    # safety net just above the 0.2 m success radius; 0 = off
+    replan_deviation_m: 0.1     # [ours] half the 0.2 m success radius; 0 = off (paper)
     min_replan_horizon_s: 10.0  # [ours]
     warm_start: true
     plan_library_size: 50

@@ -19,6 +19,12 @@ Nominal drive toward the goal; surge_port is killed through the mock vehicle's p
 service; the fault is isolated on thruster_faults; a plan is published; the recovery status goes
 planning -> executing -> done; the mock vehicle, with its command and sensor noise, ends within
 0.2 m of the goal. Sim time at a real-time factor of 5, so the 60 s plan takes about 12 s.
+
+Every node runs on its defaults, so the recovery node replans when the vehicle leaves the
+predicted path by 0.1 m (replan_deviation_m): with one open-loop plan (0, the paper's
+behaviour) and four processes on two cores, the 0.8 s search got as few as 190 generations and
+the vehicle ended 0.46 m off. The final error is the mean odometry position over the last 0.5 s
+(the position noise is 1 cm per sample), as the demo measures it.
 """
 
 import json
@@ -37,6 +43,10 @@ from auv_fault_recovery.recovery_node import LATCHED  # noqa: I100
 
 GOAL = (4.0, 0.0, 5.0)
 SIM = ['-p', 'use_sim_time:=true']
+
+
+def stamp_s(msg: Odometry) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def position(msg: Odometry) -> np.ndarray:
@@ -68,8 +78,7 @@ def test_nominal_drive_fault_isolation_plan_and_recovery(probe, start_node) -> N
     future = mock.set_parameters_atomically([Parameter('fault_thruster', value=0),
                                              Parameter('fault_type', value='dead')])
     assert probe.wait_for(future.done, 10.0) and future.result().result.successful
-    injected = odometry.snapshot()[-1].header.stamp
-    injected_s = injected.sec + injected.nanosec * 1e-9
+    injected_s = stamp_s(odometry.snapshot()[-1])
 
     def isolated(msgs) -> bool:
         if not msgs:
@@ -90,6 +99,8 @@ def test_nominal_drive_fault_isolation_plan_and_recovery(probe, start_node) -> N
     sequence = [json.loads(m.data)['state'] for m in status.snapshot()]
     changes = [s for i, s in enumerate(sequence) if i == 0 or s != sequence[i - 1]]
     assert changes == ['idle', 'planning', 'executing', 'done'], changes
-    final = position(odometry.snapshot()[-1])
+    received = odometry.snapshot()
+    end_s = stamp_s(received[-1])
+    final = np.mean([position(m) for m in received if stamp_s(m) >= end_s - 0.5], axis=0)
     assert np.linalg.norm(final - np.array(GOAL[:2])) <= 0.2
     assert all(p.poll() is None for p in processes)

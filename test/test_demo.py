@@ -1,0 +1,256 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The demo: end to end once (recovery_demo as a subprocess), and its report helpers on their own.
+
+The end-to-end test takes about a minute; select it with `-k demo_end_to_end`, skip it with
+`-m "not ros"` (the helper tests need no ROS).
+"""
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+import re
+import subprocess
+
+from auv_fault_recovery import demo
+from auv_fault_recovery import demo_report
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
+from auv_fault_recovery.core.rollout import command_noise, initial_state, RolloutSetup
+from auv_fault_recovery.core.search import SearchSettings
+from auv_fault_recovery.core.vehicle import load_default_vehicle
+import numpy as np
+import pytest
+from repo_paths import console_script
+
+RESULT = re.compile(r'^RESULT reached=(true|false) final_error_m=(\S+) detect_s=(\S+) '
+                    r'plan_s=(\S+) selected=(\S+)$')
+DEMO_TIMEOUT_S = 900.0
+FIGURES = ('fig3_final_positions.png', 'fig4_paths.png', 'fig5_commands.png',
+           'closed_loop.png', 'comparison.png')
+VEHICLE = load_default_vehicle()
+
+
+@pytest.mark.ros
+def test_demo_end_to_end(tmp_path: Path) -> None:
+    output = tmp_path / 'report'
+    # The environment of the session (conftest.py): LOCALHOST discovery and its domain id.
+    process = subprocess.run(
+        [str(console_script('recovery_demo')), '--output', str(output), '--rtf', '4'],
+        env=os.environ.copy(), capture_output=True, text=True, timeout=DEMO_TIMEOUT_S)
+    log = f'stdout:\n{process.stdout[-6000:]}\nstderr:\n{process.stderr[-3000:]}'
+    lines = process.stdout.strip().splitlines()
+    assert lines, log
+    match = RESULT.match(lines[-1])
+    assert match, log
+    reached, final_error, detect_s, plan_s, selected = match.groups()
+    assert process.returncode == 0, log
+    assert reached == 'true', log
+    assert float(final_error) <= demo.REACH_TOLERANCE_M
+    assert 0.0 < float(detect_s) < demo.DETECT_TIMEOUT_S
+    assert float(plan_s) > 0.0
+
+    # The progress went through the phases in order (plain lines: stdout is not a TTY).
+    progress = [line for line in lines if line.startswith('sim ')]
+    phases = [next((i for i, line in enumerate(progress) if word in line), None)
+              for word in ('nominal', 'executing', 'done')]
+    assert None not in phases and phases == sorted(phases), log
+    for section in ('== Summary', 'alpha sweep', 'selected (alpha', 'comparison over the same'):
+        assert section in process.stdout, section
+
+    for name in FIGURES:
+        assert (output / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', name
+    results = json.loads((output / 'results.json').read_text())
+    assert results['result']['reached'] is True
+    assert results['result']['selected'] == int(selected)
+    assert results['seeds']['recovery_node'] == 0
+    assert results['mock_parameters']['command_noise_std'] > 0.0
+    assert results['recomputed_candidates']['max_deviation_from_plan_table'] <= 1e-9
+    rows = results['comparison']['rows']
+    assert [row['key'] for row in rows] == ['a', 'b', 'c', 'd']
+    assert [row['name'] for row in rows] == [name for _, name, _ in demo_report.METHODS]
+    for row in rows:
+        assert row['runs'] == results['recovery_parameters']['noise_runs']
+        assert 0.0 <= row['final_error_mean_m'] <= row['final_error_p95_m'] <= \
+            row['final_error_max_m']
+        assert 0.0 <= row['share_within_tolerance'] <= row['share_within_near'] <= 1.0
+        assert 0.0 <= row['time_to_near_mean_s'] <= results['comparison']['horizon_s']
+    assert rows[3]['rank'] == int(selected)
+    with open(output / 'comparison.csv') as handle:
+        assert [row['key'] for row in csv.DictReader(handle)] == ['a', 'b', 'c', 'd']
+
+
+# Report helpers, without ROS -----------------------------------------------------------
+
+def _straight_paths(final_distances, steps: int = 10) -> np.ndarray:
+    """Return paths from (0, 0) straight to (target_x - d, 0): target (1, 0)."""
+    paths = []
+    for d in final_distances:
+        x = np.linspace(0.0, 1.0 - d, steps + 1)
+        paths.append(np.stack([x, np.zeros_like(x)], axis=1))
+    return np.array(paths)
+
+
+def test_outcome_metrics_of_known_paths() -> None:
+    distances = [0.01, 0.1, 0.3, 0.5]
+    metrics = demo_report.outcome_metrics(_straight_paths(distances), (1.0, 0.0),
+                                          tolerance=0.02, near=0.2, dt=0.5)
+    assert metrics['runs'] == 4
+    assert metrics['final_error_mean_m'] == pytest.approx(np.mean(distances))
+    assert metrics['final_error_p95_m'] == pytest.approx(np.percentile(distances, 95))
+    assert metrics['final_error_max_m'] == pytest.approx(0.5)
+    assert metrics['share_within_tolerance'] == 0.25
+    assert metrics['share_within_near'] == 0.5
+    assert metrics['share_ever_near'] == 0.5
+    # The two that get within 0.2 m do so at the sample where x >= 0.8; the others count T.
+    horizon = 10 * 0.5
+    first = []
+    for d in distances[:2]:
+        x = np.linspace(0.0, 1.0 - d, 11)
+        first.append(np.argmax(1.0 - x <= 0.2) * 0.5)
+    assert metrics['time_to_near_mean_s'] == pytest.approx(np.mean(first + [horizon] * 2))
+    with pytest.raises(ValueError):
+        demo_report.outcome_metrics(np.zeros((3, 5)), (1.0, 0.0), 0.02, 0.2, 0.1)
+
+
+def test_tables_print_every_row_and_dash_for_missing() -> None:
+    rows = [{'label': 'first', 'value': 1.5}, {'label': 'second', 'value': math.nan}]
+    columns = (('name', 'label', ''), ('value', 'value', '.2f'))
+    text = demo_report.format_table(rows, columns).splitlines()
+    assert len(text) == 4 and 'name' in text[0] and '1.50' in text[2]
+    assert text[3].split()[-1] == '-'
+    markdown = demo_report.markdown_table(rows, columns).splitlines()
+    assert markdown[0] == '| name | value |' and markdown[2] == '| first | 1.50 |'
+    assert markdown[3] == '| second | - |'
+
+
+def test_covariance_ellipse_is_the_95_percent_contour() -> None:
+    covariance = np.array([[0.04, 0.01], [0.01, 0.02]])
+    mean = np.array([3.0, -1.0])
+    points = demo_report.covariance_ellipse(mean, covariance)
+    offsets = points - mean
+    quadratic = np.einsum('ij,jk,ik->i', offsets, np.linalg.inv(covariance), offsets)
+    assert np.allclose(quadratic, demo_report.CHI2_95_2DOF)
+
+
+def test_recovery_plan_is_the_first_after_the_last_fault_change() -> None:
+    healthy = FaultState.healthy(5)
+    dead = FaultState.with_dead(5, [0])
+    record = {'faults': [(0.0, 1.0, healthy), (5.0, 2.0, dead), (6.0, 2.5, dead)],
+              'plans': [(4.0, 1.5, {'id': 'stale'}), (7.0, 3.0, {'id': 'first'}),
+                        (9.0, 4.0, {'id': 'replan'})]}
+    assert demo_report.recovery_plan(record)[2]['id'] == 'first'
+    assert demo_report.recovery_plan({'faults': record['faults'], 'plans': []}) is None
+
+
+def test_result_line_format() -> None:
+    line = demo.result_line({'reached': True, 'final_error_m': 0.1234, 'detect_s': 0.2,
+                             'plan_s': 3.05, 'selected': 2})
+    assert line == 'RESULT reached=true final_error_m=0.123 detect_s=0.200 plan_s=3.050 ' \
+        'selected=2'
+    match = RESULT.match(demo.result_line({'reached': False, 'final_error_m': math.nan}))
+    assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none')
+
+
+def test_options_reach_the_nodes() -> None:
+    names = VEHICLE.thruster_names
+    args = demo.parse_args(['--thruster', 'sway', '--alpha', '0.25', '--rtf', '2',
+                            '--noise', '0.03', '--recovery-param', 'n_top=3'], names)
+    assert args.thruster_index == 4
+    arguments = demo.node_arguments(args)
+    assert arguments['recovery_node']['alpha'] == '0.25'
+    assert arguments['recovery_node']['n_top'] == '3'
+    assert arguments['recovery_node']['use_sim_time'] == 'true'
+    assert arguments['mock_vehicle_node']['real_time_factor'] == '2.0'   # a double, not 2
+    assert arguments['mock_vehicle_node']['command_noise_std'] == '0.03'
+    command = demo.node_command('recovery_node', arguments['recovery_node'])
+    assert '--ros-args' in command and '-p' in command and 'alpha:=0.25' in command
+    bad_options = (['--alpha', '2'], ['--thruster', 'rudder'],
+                   ['--fault', 'partial', '--fault-value', '1.5'])
+    for bad in bad_options:
+        with pytest.raises(SystemExit):
+            demo.parse_args(bad, names)
+
+
+def _synthetic_run(tmp_path: Path) -> tuple:
+    """Return (record, result, plan) of a run made up from a small core plan (no ROS)."""
+    n = VEHICLE.thruster_count
+    faults = FaultState.with_dead(n, [0])
+    start = initial_state(VEHICLE, position=(0.0, 0.0, 5.0),
+                          velocity=(0.2, 0.0, 0.0, 0.0, 0.0, 0.0))
+    setup = RolloutSetup(VEHICLE, faults, tuple(start), (2.0, 0.0), horizon=10.0)
+    settings = PlannerSettings(search=SearchSettings(max_generations=5, seed=1), top_n=3,
+                               noise_runs=4, noise_seed=1, threads=1)
+    plan = plan_recovery(setup, settings)
+    payload = {'start_time_s': 12.0, 'dt_s': setup.dt, 'horizon_s': setup.horizon,
+               'fourier_order': setup.basis_order, 'target': list(setup.target),
+               'thrusters': list(VEHICLE.thruster_names), 'driven': list(setup.driven),
+               'start_state': list(setup.start), 'setpoints': plan.setpoints.tolist(),
+               **plan.summary()}
+    payload = json.loads(json.dumps(demo_report.to_jsonable(payload)))
+    odometry = [(t, 0.2 * t, 0.0, 5.0) for t in np.arange(0.0, 22.0, 0.5)]
+    record = {
+        'goal': [2.0, 0.0, 5.0], 'start': [0.0, 0.0, 5.0], 'mission_start_s': 0.0,
+        'fault_injected_s': 10.0, 'fault_detected_s': 10.2, 'odometry': odometry,
+        'faults': [(0.0, 0.0, FaultState.healthy(n)), (10.2, 1.0, faults)],
+        'plans': [(11.0, 2.0, payload)], 'statuses': [(11.0, 2.0, {'state': 'executing'})],
+        'modes': [(0.0, 'nominal')], 'path': None,
+        'recovery_parameters': {'velocity_weight': setup.velocity_weight,
+                                'tolerance_m': setup.tolerance, 'near_m': settings.near_m,
+                                'noise_runs': settings.noise_runs,
+                                'noise_std': settings.noise_std, 'seed': 1,
+                                'covariance_metric': 'product', 'vehicle_config': ''},
+        'mock_parameters': {'command_noise_std': 0.02, 'seed': 1}}
+    result = {'reached': True, 'plan_start_s': 12.0, 'plan_end_s': 22.0}
+    return record, result, plan
+
+
+def test_report_from_a_plan_recomputes_the_node_table_and_compares(tmp_path: Path) -> None:
+    record, result, plan = _synthetic_run(tmp_path)
+    analysis = demo_report.analyse_plan(record, jobs=1)
+    assert analysis.deviation <= 1e-12     # the recomputation is the planner's own runs
+    assert analysis.runs.table.selected_candidate.rank == plan.selected_rank
+    names = [row['name'] for row in analysis.rows]
+    assert names == [name for _, name, _ in demo_report.METHODS]
+    # (c) and (d) fly the same noise: when rank 1 is selected they are the same row.
+    noise = command_noise(analysis.setup, 4, 0.02, 1)
+    top = demo_report.policy_paths(analysis.setup, analysis.thetas[0], noise)
+    assert np.array_equal(top, analysis.paths['de_top1'])
+    assert analysis.paths['no_recovery'].shape == analysis.paths['reallocation'].shape == \
+        (4, analysis.setup.steps + 1, 2)
+    files = demo_report.write_report(tmp_path, record, result, {'seed': 1}, analysis)
+    for name in FIGURES + ('results.json', 'comparison.csv', 'candidates.csv', 'plan.json',
+                           'trajectory.csv'):
+        assert name in files and (tmp_path / name).stat().st_size > 0, name
+    results = json.loads((tmp_path / 'results.json').read_text())
+    assert [row['key'] for row in results['comparison']['rows']] == ['a', 'b', 'c', 'd']
+    assert results['comparison']['noise_std'] == 0.02
+    assert 'selected_rank' in results['plan'] and 'setpoints' not in results['plan']
+    reason = demo_report.selection_reason(analysis.plan, analysis.noiseless_errors,
+                                          analysis.near)
+    assert f'rank {plan.selected_rank} of' in reason
+
+
+def test_reallocation_uses_processes_like_one(tmp_path: Path) -> None:
+    record, _, _ = _synthetic_run(tmp_path)
+    analysis = demo_report.analyse_plan(record, comparison=False)
+    setup = analysis.setup.with_changes(horizon=2.0)
+    noise = command_noise(setup, 4, 0.02, 3)
+    one = demo_report.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=1)
+    two = demo_report.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=2)
+    assert np.array_equal(one, two)
