@@ -31,8 +31,8 @@ thrust, depth hold) while it plans from the state predicted for the plan start, 
 selected policy for the horizon T (60 s) and reports done. On its defaults the recovery node
 replans, warm-started, whenever the vehicle leaves the predicted path by replan_deviation_m
 (0.1 m); --recovery-param replan_deviation_m=0 gives the paper's single open-loop plan. The
-vehicle coasts on during the hold, so the plan starts closer to the goal (the summary says how close); the hold lasts
-(deadline_s + start_margin_s) of wall time, i.e. that times --rtf of sim time.
+vehicle coasts on during the hold, so the plan starts closer to the goal (the summary says how
+close); the hold lasts (deadline_s + start_margin_s) of wall time, i.e. that times --rtf of sim time.
 
 Success: status done and the final distance to the goal (mean odometry position over the last
 0.5 s sim before the end of the recovery) within REACH_TOLERANCE_M = 0.2 m, the predecessors'
