@@ -32,7 +32,8 @@ selected policy for the horizon T (60 s) and reports done. On its defaults the r
 replans, warm-started, whenever the vehicle leaves the predicted path by replan_deviation_m
 (0.1 m); --recovery-param replan_deviation_m=0 gives the paper's single open-loop plan. The
 vehicle coasts on during the hold, so the plan starts closer to the goal (the summary says how
-close); the hold lasts (deadline_s + start_margin_s) of wall time, i.e. that times --rtf of sim time.
+close); the hold lasts (deadline_s + start_margin_s) of wall time, i.e. that
+times --rtf of sim time.
 
 Success: status done and the final distance to the goal (mean odometry position over the last
 0.5 s sim before the end of the recovery) within REACH_TOLERANCE_M = 0.2 m, the predecessors'
