@@ -461,7 +461,9 @@ def test_dead_thruster_injected_in_the_mock_vehicle_is_reported(start, probe) ->
 
     clock = probe.subscribe('/clock', Clock)
     diagnostics = diagnostics_inbox(probe)
-    vehicle = start('mock_vehicle_node', real_time_factor=4.0, publish_clock=True,
+    # 2x real time: the latency is judged in sim time, and a wall-clock hiccup of the loaded
+    # test machine counts real_time_factor times over (at 4x a full-suite run saw 1.84 s).
+    vehicle = start('mock_vehicle_node', real_time_factor=2.0, publish_clock=True,
                     goal_x=100.0)
     monitor = start(use_sim_time=True)
     reports: list = []

@@ -40,8 +40,9 @@ from auv_fault_recovery.recovery_node import LATCHED, RecoveryNode  # noqa: I100
 VEHICLE = load_default_vehicle()
 NAMES = VEHICLE.thruster_names
 # A small, fast search: these tests are about the node, not about plan quality.
+# The stand-in vehicle below does not follow the plan: no replans on deviation (tested apart).
 QUICK = ['-p', 'max_generations:=30', '-p', 'deadline_s:=2.0', '-p', 'start_margin_s:=0.3',
-         '-p', 'horizon_s:=20.0', '-p', 'threads:=1']
+         '-p', 'horizon_s:=20.0', '-p', 'threads:=1', '-p', 'replan_deviation_m:=0.0']
 
 
 class Vehicle:
