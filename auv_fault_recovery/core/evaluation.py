@@ -15,7 +15,6 @@
 """Cost evaluation of many policies on one or more threads (the kernel releases the GIL)."""
 
 from concurrent.futures import ThreadPoolExecutor
-import os
 import threading
 
 from auv_fault_recovery.core.rollout import batched_rollout, RolloutSetup
@@ -23,11 +22,6 @@ import numpy as np
 
 _pools: dict = {}
 _pools_lock = threading.Lock()
-
-
-def default_threads() -> int:
-    """Return the number of threads used by default: the cores, at most 2."""
-    return max(1, min(2, os.cpu_count() or 1))
 
 
 def _pool(threads: int) -> ThreadPoolExecutor:

@@ -41,7 +41,7 @@ import math
 import threading
 import time
 
-from auv_fault_recovery.core.evaluation import default_threads, rollout_costs
+from auv_fault_recovery.core.evaluation import rollout_costs
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS, RobustnessTable, \
     score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, horizontal_rank, \
@@ -67,7 +67,9 @@ class PlannerSettings:
     alpha: float = 0.5                  # eq. (6)
     covariance_metric: str = 'product'  # eq. (4)
     near_m: float = 0.2                 # second success radius of the table
-    threads: int = field(default_factory=default_threads)
+    # One thread: a generation is only ~80 rollouts, and splitting it costs more than it gains
+    # (bench_recovery.py, 5 seeds, 2 cores: p50 0.75 s on 1 thread, 1.35 s on 2).
+    threads: int = 1
     record_noisy_paths: bool = False
 
     def __post_init__(self) -> None:
