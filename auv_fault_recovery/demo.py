@@ -75,15 +75,6 @@ SHUTDOWN_TIMEOUT_S = 20.0
 REFRESH_S = 0.25                        # progress line refresh, wall
 PLAIN_PERIOD_S = 2.0                    # period of plain progress lines when not on a TTY
 
-RECOVERY_PARAMETERS = ('alpha', 'n_top', 'noise_runs', 'noise_std', 'tolerance_m', 'near_m',
-                       'horizon_s', 'dt_s', 'velocity_weight', 'fourier_order', 'seed',
-                       'deadline_s', 'start_margin_s', 'max_generations', 'covariance_metric',
-                       'vehicle_config', 'threads', 'population_factor', 'min_separation_m')
-MOCK_PARAMETERS = ('command_noise_std', 'rate_hz', 'real_time_factor', 'seed',
-                   'setpoint_timeout_s', 'position_noise_std', 'thrust_noise_std',
-                   'damping_scale', 'thrust_scale', 'current_north', 'current_east',
-                   'vehicle_config')
-
 
 # Command line -----------------------------------------------------------------------------
 
@@ -376,6 +367,18 @@ class Observer:
         values = future.result().values
         return {k: parameter_value_to_python(v) for k, v in zip(names, values)}
 
+    def list_parameters(self, name: str, timeout: float = 10.0) -> tuple:
+        """Return the names of every parameter a node declares (`ros2 param list`)."""
+        from rclpy.parameter_client import AsyncParameterClient
+        client = AsyncParameterClient(self.node, name)
+        if not client.wait_for_services(timeout_sec=timeout):
+            raise RuntimeError(f'{name}: no parameter services')
+        future = client.list_parameters()
+        future.add_done_callback(lambda _: self._notify())
+        if not self.wait_for(future.done, timeout) or future.result() is None:
+            raise RuntimeError(f'{name}: list_parameters did not answer')
+        return tuple(sorted(future.result().result.names))
+
     def set_parameters(self, name: str, values: dict, timeout: float = 10.0) -> tuple:
         """Set parameters atomically through the node's service; return (ok, reason)."""
         from rclpy.parameter import Parameter
@@ -570,10 +573,10 @@ def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
         record['startup_wall_s'] = time.monotonic() - wall_started
         print(f'recovery_demo: nodes up after {record["startup_wall_s"]:.1f} s wall: '
               f'{", ".join(NODES)}', flush=True)
-        record['recovery_parameters'] = observer.get_parameters('recovery_node',
-                                                                RECOVERY_PARAMETERS)
-        record['mock_parameters'] = observer.get_parameters('mock_vehicle_node',
-                                                            MOCK_PARAMETERS)
+        for name, key in (('recovery_node', 'recovery_parameters'),
+                          ('mock_vehicle_node', 'mock_parameters'),
+                          ('fault_monitor_node', 'monitor_parameters')):
+            record[key] = observer.get_parameters(name, observer.list_parameters(name))
 
         # The recovery node scales its plan lead by the clock rate it measures: let it settle.
         steady = observer.wait_for(
@@ -713,6 +716,14 @@ def analyse(record: dict, args: argparse.Namespace) -> dict:
     if odometry and 'fault_injected_s' in record:
         at = min(odometry, key=lambda row: abs(row[0] - record['fault_injected_s']))
         result['distance_at_fault_m'] = math.hypot(at[1] - goal[0], at[2] - goal[1])
+    # Replanning (issue #7): how often, and why, from the recovery status messages.
+    result['replans'] = max((int(s.get('replans') or 0) for s in statuses), default=0)
+    reasons = []
+    for status in statuses:
+        reason = status.get('last_replan_reason')
+        if reason and reason not in reasons:
+            reasons.append(reason)
+    result['replan_reasons'] = reasons
     modes = record.get('modes', [])
     result['stopped_episodes'] = sum(1 for _, mode in modes if mode == 'stopped')
     result['reached'] = bool(final_status.get('state') == 'done' and
@@ -787,8 +798,13 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
               f'{report.selection_reason(plan, errors, near)}')
         print(f'predicted (noiseless) final error of the selected plan: '
               f'{_num(result.get("predicted_final_error_m"), ".3f")} m')
-        if result.get('plans_received', 1) > 1:
-            print(f'plans received: {result["plans_received"]} (replanning)')
+        settings = record['recovery_parameters']
+        print(f'replanning (replan_deviation_m {settings.get("replan_deviation_m")}, '
+              f'replan_period_s {settings.get("replan_period_s")}): '
+              f'{result.get("replans", 0)} replan(s)' +
+              (': ' + '; '.join(result['replan_reasons']) if result.get('replan_reasons')
+               else '') + f'; {result.get("plans_received", 1)} plan(s) received. The tables '
+              'and the comparison are of the first plan, as the paper flies it.')
     if result.get('stopped_episodes'):
         print(f'note: the mock vehicle stopped {result["stopped_episodes"]} time(s) on stale '
               'setpoints (setpoint_timeout_s)')
@@ -832,11 +848,16 @@ def report_run(record: dict, result: dict, args: argparse.Namespace, output: Pat
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return 0 only when the vehicle reached the goal within the tolerance."""
     from auv_fault_recovery.core.vehicle import load_default_vehicle
+    result: dict[str, Any] = {'reached': False}
     vehicle = load_default_vehicle()
-    args = parse_args(sys.argv[1:] if argv is None else argv, vehicle.thruster_names)
+    try:
+        args = parse_args(sys.argv[1:] if argv is None else argv, vehicle.thruster_names)
+    except SystemExit as stop:
+        if stop.code:       # a usage error (argparse printed it): the RESULT line still ends
+            print(result_line(result), flush=True)
+        return int(stop.code or 0)
     output = (args.output or default_output()).resolve()
     output.mkdir(parents=True, exist_ok=True)
-    result: dict[str, Any] = {'reached': False}
     complete = False
     try:
         with isolated_ros_env(keep_existing=True) as domain_id:

@@ -703,7 +703,7 @@ def write_report(output: Path, record: dict, result: dict, options: dict,
     """
     Write results.json, plan.json, the CSV files and (figures) the figures; return the names.
 
-    results.json holds the options, the scenario, both nodes' parameters, the seeds, the run's
+    results.json holds the options, the scenario, every node's parameters, the seeds, the run's
     events and result, the plan (without its setpoints), the recomputation check and the
     comparison; comparison.csv the comparison rows, candidates.csv the node's table,
     trajectory.csv the recorded odometry (sim s, x, y).
@@ -723,6 +723,7 @@ def write_report(output: Path, record: dict, result: dict, options: dict,
                      'ros_domain_id': record.get('ros_domain_id'),
                      'node_arguments': record.get('node_arguments')},
         'recovery_parameters': recovery, 'mock_parameters': mock,
+        'monitor_parameters': record.get('monitor_parameters', {}),
         'seeds': {'recovery_node': recovery.get('seed'), 'mock_vehicle_node': mock.get('seed'),
                   'noisy_runs_and_comparison': recovery.get('seed')},
         'failure': record.get('failure'), 'exit_codes': record.get('exit_codes'),

@@ -76,8 +76,9 @@ PARAMETERS: dict[str, tuple] = {
                   (0.0, 1.0), False),
     'tolerance_m': (0.02, 'Epsilon around the target for the time to target (paper: 2 cm).',
                     (0.001, 5.0), False),
-    'near_m': (0.2, 'Second success radius reported in the candidate table.', (0.001, 10.0),
-               False),
+    'near_m': (0.2, 'Second success radius of the candidate table; only candidates whose '
+               'noiseless run ends this close may be selected (while any does).',
+               (0.001, 10.0), False),
     'horizon_s': (60.0, 'Plan horizon T (predecessors: 60 s).', (1.0, 600.0), False),
     'dt_s': (0.1, 'Planning model step; the horizon must be a whole number of steps.',
              (0.005, 1.0), False),
@@ -113,7 +114,7 @@ PARAMETERS: dict[str, tuple] = {
                              (0.5, 600.0), False),
     'warm_start': (True, 'Seed the search with the running plan (shifted) and with earlier '
                    'plans for the same fault and a similar relative goal.', None, False),
-    'plan_library_size': (50, 'Plans kept for warm starts.', (0, 10000), True),
+    'plan_library_size': (50, 'Plans kept for warm starts; 0 = none.', (0, 10000), True),
     'control_rate_hz': (20.0, 'Rate of thruster_setpoints while holding or executing; twice '
                         'the plan step rate at dt = 0.1 s, so a step starts within 50 ms.',
                         (1.0, 1000.0), True),
@@ -188,7 +189,7 @@ class RecoveryNode(Node):
         self._last_replan_s = math.nan
         self._last_replan_reason = ''
         self._mission_end_s = math.nan
-        self._library = PlanLibrary(capacity=max(1, self._values['plan_library_size']))
+        self._library = PlanLibrary(capacity=self._values['plan_library_size'])  # 0 = none
         self._last_status_wall = 0.0
         self._clock_samples: list = []              # (wall, node clock) pairs
 
@@ -466,7 +467,10 @@ class RecoveryNode(Node):
                     self._mission_end_s = start_s + plan.setup.horizon
         if plan is None:
             if kind == 'replan':
+                with self._lock:
+                    self._last_replan_reason = f'replan failed: {failure}'
                 self.get_logger().warn(f'replan failed, the running plan goes on: {failure}')
+                self._publish_status(force=True)
             else:
                 self._set_mode('failed', failure)
             return

@@ -145,8 +145,12 @@ def main() -> None:
         print(f'S = {candidates}: best {1e3 * best:.2f} ms, median {1e3 * median:.2f} ms '
               f'({len(times)} calls); {rate:.3g} candidate-steps/s (median '
               f'{candidates * setup.steps / median:.3g}); {speedup:.0f}x the reference')
+    # Per S, then the unsuffixed pair (the largest S) last, as the issue names them.
+    for candidates in sorted(CANDIDATES):
+        rate, speedup = results[candidates]
+        print(f'BENCH rollout_candidate_steps_per_s_s{candidates} {rate:.4g}')
+        print(f'BENCH rollout_speedup_vs_reference_s{candidates} {speedup:.4g}')
     rate, speedup = results[max(CANDIDATES)]
-    print(f'the two BENCH lines below: S = {max(CANDIDATES)}, best of the calls')
     print(f'BENCH rollout_candidate_steps_per_s {rate:.4g}')
     print(f'BENCH rollout_speedup_vs_reference {speedup:.4g}')
 

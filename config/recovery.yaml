@@ -1,14 +1,14 @@
 # Parameters of recovery_node (ros2 run auv_fault_recovery recovery_node --ros-args
 # --params-file config/recovery.yaml). Defaults as in the node; the source of each number:
 # [paper] Jamali et al., OCEANS 2014; [ICRA14] Ahmadzadeh et al., ICRA 2014 (DE settings);
-# [ours] chosen and measured here, see README "How the code maps to the paper".
+# [ours] chosen and measured here, see README "How it maps to the paper".
 recovery_node:
   ros__parameters:
     vehicle_config: ''          # empty: the bundled config/girona500.yaml
     alpha: 0.5                  # eq. (6) trade-off, [paper] sweeps 0..1
     n_top: 5                    # candidates analysed [paper]
     noise_runs: 30              # noisy runs per candidate [paper]
-    noise_std: 0.05             # command noise sigma [ours]: the paper does not state it
+    noise_std: 0.05             # command noise sigma [ours]: the paper does not state it; why: planner.py
     tolerance_m: 0.02           # epsilon [paper]
     near_m: 0.2                 # the predecessors' success radius [ICRA14]
     horizon_s: 60.0             # T [ICRA14]

@@ -167,6 +167,13 @@ def test_result_line_format() -> None:
     assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none')
 
 
+def test_a_usage_error_still_ends_with_the_result_line(capsys) -> None:
+    assert demo.main(['--rtf', '0']) == 2
+    captured = capsys.readouterr()
+    assert '--rtf must be in' in captured.err
+    assert RESULT.match(captured.out.strip().splitlines()[-1])
+
+
 def test_options_reach_the_nodes() -> None:
     names = VEHICLE.thruster_names
     args = demo.parse_args(['--thruster', 'sway', '--alpha', '0.25', '--rtf', '2',

@@ -62,7 +62,11 @@ class PlannerSettings:
     top_n: int = 5                      # candidates analysed (paper: 5)
     min_separation_m: float = 0.1       # distinctness of candidate trajectories, see below
     noise_runs: int = 30                # M noisy runs per candidate (paper: 30)
-    noise_std: float = 0.05             # sigma of the command noise, command units
+    # Sigma of the command noise of the robustness runs, command units. The paper does not
+    # state it. 0.05 (5 % of full scale, 10 % of the sway range) is above the mock vehicle's
+    # 0.02 on purpose: the runs stand in for every error the onboard model does not have
+    # (mismatch, currents, the start-state prediction), not only for the measured noise.
+    noise_std: float = 0.05
     noise_seed: int = 0
     alpha: float = 0.5                  # eq. (6)
     covariance_metric: str = 'product'  # eq. (4)

@@ -108,7 +108,8 @@ class PlanLibrary:
     Earlier plans keyed by fault signature, looked up by the goal relative to the vehicle.
 
     An entry is reused when its fault signature, horizon and basis order match and its relative
-    goal is within `radius_m`; the nearest come first. Bounded: the oldest go first.
+    goal is within `radius_m`; the nearest come first. Bounded: the oldest go first; capacity 0
+    keeps nothing.
     """
 
     capacity: int = 50
@@ -117,6 +118,8 @@ class PlanLibrary:
 
     def add(self, setup: RolloutSetup, theta: np.ndarray) -> None:
         """Store a plan's parameters under its fault signature and relative goal."""
+        if self.capacity <= 0:
+            return
         self.entries.append((setup.faults.signature(), setup.horizon, setup.basis_order,
                              tuple(setup.driven), relative_goal(np.array(setup.start),
                                                                 setup.target),

@@ -103,6 +103,44 @@ def test_cancel_returns_a_plan_from_the_best_so_far(surge_failure) -> None:
     assert np.all(np.isfinite(plan.setpoints))
 
 
+def test_cancel_from_another_thread_stops_within_one_generation(surge_failure) -> None:
+    cancel = threading.Event()
+    started = threading.Event()
+    generations_at_cancel = []
+
+    def progress(report) -> None:
+        started.set()
+        if cancel.is_set() and not generations_at_cancel:
+            generations_at_cancel.append(report.generation)
+
+    def canceller() -> None:
+        if started.wait(30.0):
+            cancel.set()
+
+    thread = threading.Thread(target=canceller)
+    thread.start()
+    plan = plan_recovery(surge_failure, PlannerSettings(
+        search=SearchSettings(max_generations=1_000_000, stall_generations=1_000_000),
+        threads=1), cancel=cancel, progress=progress)
+    thread.join()
+    assert plan.stop_reason == 'cancelled'
+    # The generation running when the event was set may finish; no other one starts.
+    assert generations_at_cancel and plan.generations <= generations_at_cancel[0] + 1
+    assert np.all(np.isfinite(plan.setpoints)) and len(plan.table.candidates) >= 1
+
+
+def test_deadline_returns_a_complete_plan(surge_failure) -> None:
+    plan = plan_recovery(surge_failure, PlannerSettings(
+        search=SearchSettings(max_generations=1_000_000, stall_generations=1_000_000,
+                              deadline_s=0.05), threads=1))
+    assert plan.stop_reason == 'deadline'
+    assert plan.setpoints.shape == (surge_failure.steps, 5)
+    assert np.all(np.isfinite(plan.setpoints))
+    assert 1 <= len(plan.table.candidates) <= 5
+    assert plan.table.selected in range(len(plan.table.candidates))
+    assert [a for a, _ in plan.table.alpha_sweep] == [0.0, 0.25, 0.5, 0.75, 1.0]
+
+
 @pytest.mark.parametrize('dead', [[0, 1, 4], [1, 4]])
 def test_a_vehicle_that_cannot_be_steered_is_rejected_before_searching(
         surge_failure, dead) -> None:

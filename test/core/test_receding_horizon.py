@@ -77,6 +77,13 @@ def test_library_returns_plans_for_the_same_fault_and_a_similar_goal(surge_failu
     assert 0.1 not in library.lookup(near)[:, 0]
 
 
+def test_library_of_capacity_zero_keeps_nothing(surge_failure) -> None:
+    library = PlanLibrary(capacity=0)
+    library.add(surge_failure, np.full(surge_failure.parameter_count, 0.1))
+    assert library.entries == []
+    assert library.lookup(surge_failure).shape == (0, surge_failure.parameter_count)
+
+
 def test_library_lookup_is_safe_without_driven_thrusters(surge_failure) -> None:
     setup = RolloutSetup(surge_failure.vehicle, FaultState.with_dead(5, [0, 1, 4]),
                          surge_failure.start, (3.0, 0.0))
