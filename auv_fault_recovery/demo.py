@@ -809,7 +809,7 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
         print(f'note: the mock vehicle stopped {result["stopped_episodes"]} time(s) on stale '
               'setpoints (setpoint_timeout_s)')
     print(f'final distance to the goal: {_num(result["final_error_m"], ".3f")} m (mean '
-          f'odometry over the last {FINAL_WINDOW_S:g} s of the plan; tolerance '
+          f'odometry over the last {FINAL_WINDOW_S:g} s of the recovery; tolerance '
           f'{REACH_TOLERANCE_M:g} m): {"reached" if result["reached"] else "NOT reached"}')
 
 
