@@ -26,11 +26,7 @@ synthetic vehicle's clock when the report arrives.
 from collections.abc import Callable
 from collections.abc import Iterator
 import math
-import os
 from pathlib import Path
-import re
-import signal
-import subprocess
 import threading
 from typing import Any
 
@@ -40,9 +36,9 @@ from auv_fault_recovery.core.fault_detection import DetectorConfig
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.rollout import saturate, thruster_forces
 from auv_fault_recovery.core.vehicle import load_default_vehicle
+from node_process import namespace_for, NodeProcess
 import numpy as np
 import pytest
-from repo_paths import console_script
 from repo_paths import REPO_ROOT
 import yaml
 
@@ -56,54 +52,13 @@ COMMAND_NOISE = 0.02        # the mock vehicle's default command_noise_std
 LATENCY_TARGET_S = 0.5      # sim s, issue #5
 STARTUP_TIMEOUT_S = 30.0
 WAIT_S = 30.0               # wall-time bound of every wait on a condition
-STOP_TIMEOUT_S = 15.0
-
-
-def _ros_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    return repr(value) if isinstance(value, float) else str(value)
-
-
-class NodeProcess:
-    """A console-script node as a subprocess in a namespace, its output in a log file."""
-
-    def __init__(self, node: str, namespace: str, log_path: Path, params: dict) -> None:
-        self.namespace = namespace
-        self.name = f'{namespace}/{node}'
-        self.log_path = log_path
-        cmd = [str(console_script(node)), '--ros-args', '-r', f'__ns:={namespace}']
-        for key, value in params.items():
-            cmd += ['-p', f'{key}:={_ros_value(value)}']
-        self._log = open(log_path, 'w')
-        self.proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=self._log,
-                                     stderr=subprocess.STDOUT)
-
-    def topic(self, name: str) -> str:
-        return f'{self.namespace}/{name}'
-
-    def log(self) -> str:
-        return self.log_path.read_text()
-
-    def stop(self) -> int:
-        """Send SIGINT and return the exit code."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            raise
-        finally:
-            self._log.close()
 
 
 @pytest.fixture
 def start(request, tmp_path: Path, probe) -> Iterator[Callable[..., NodeProcess]]:
     """Return a function starting a node (default the monitor) in this test's namespace."""
     started: list[NodeProcess] = []
-    namespace = '/' + re.sub(r'\W', '_', request.node.name).strip('_')[:60]
+    namespace = namespace_for(request)
 
     def run(node: str = NODE, **params: Any) -> NodeProcess:
         process = NodeProcess(node, namespace, tmp_path / f'{node}.log', params)

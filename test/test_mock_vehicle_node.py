@@ -23,12 +23,8 @@ the core model can be replayed step for step against them.
 from collections.abc import Callable
 from collections.abc import Iterator
 import dataclasses
-import math
-import os
 from pathlib import Path
 import re
-import signal
-import subprocess
 from typing import Any
 
 from auv_fault_recovery.core import dynamics
@@ -36,9 +32,9 @@ from auv_fault_recovery.core import rollout
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.vehicle import load_default_vehicle
+from node_process import namespace_for, NodeProcess
 import numpy as np
 import pytest
-from repo_paths import console_script
 from repo_paths import REPO_ROOT
 
 pytestmark = pytest.mark.ros
@@ -49,7 +45,6 @@ STEP_NS = int(round(1e9 / RATE_HZ))
 RTF = 20.0                  # sim s per wall s in these tests (the node reaches ~25)
 STARTUP_TIMEOUT_S = 30.0
 WAIT_S = 30.0               # wall-time bound of every wait on a message condition
-STOP_TIMEOUT_S = 15.0
 VEHICLE = load_default_vehicle()
 N = VEHICLE.thruster_count
 STATE_SIZE = dynamics.STATE_ROTOR_OFFSET   # what odometry carries: pose and body velocity
@@ -60,61 +55,17 @@ QUIET = {                   # no noise at all: the node must follow the core mod
 }
 
 
-def _ros_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else str(value)
-    return str(value)
-
-
-class VehicleProcess:
-    """The node as a subprocess, its output in a log file."""
-
-    def __init__(self, namespace: str, log_path: Path, params: dict,
-                 params_file: Path | None) -> None:
-        self.namespace = namespace
-        self.name = f'{namespace}/{NODE}'
-        self.log_path = log_path
-        cmd = [str(console_script(NODE)), '--ros-args', '-r', f'__ns:={namespace}']
-        if params_file is not None:
-            cmd += ['--params-file', str(params_file)]
-        for key, value in params.items():
-            cmd += ['-p', f'{key}:={_ros_value(value)}']
-        self._log = open(log_path, 'w')
-        self.proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=self._log,
-                                     stderr=subprocess.STDOUT)
-
-    def topic(self, name: str) -> str:
-        return f'{self.namespace}/{name}'
-
-    def log(self) -> str:
-        return self.log_path.read_text()
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            raise
-        finally:
-            self._log.close()
-
-
 @pytest.fixture
-def vehicle(request, tmp_path: Path, probe) -> Iterator[Callable[..., VehicleProcess]]:
+def vehicle(request, tmp_path: Path, probe) -> Iterator[Callable[..., NodeProcess]]:
     """Return start(params_file=None, **params): the node in its own namespace, up and running."""
-    started: list[VehicleProcess] = []
-    namespace = '/' + re.sub(r'\W', '_', request.node.name).strip('_')[:60]
+    started: list[NodeProcess] = []
+    namespace = namespace_for(request)
 
-    def start(params_file: Path | None = None, **params: Any) -> VehicleProcess:
+    def start(params_file: Path | None = None, **params: Any) -> NodeProcess:
         params.setdefault('real_time_factor', RTF)
         params.setdefault('publish_clock', False)
-        process = VehicleProcess(f'{namespace}_{len(started)}', tmp_path / f'node{len(started)}'
-                                 '.log', params, params_file)
+        process = NodeProcess(NODE, f'{namespace}_{len(started)}',
+                              tmp_path / f'node{len(started)}.log', params, params_file)
         started.append(process)
         assert probe.wait_for_node(process.name, STARTUP_TIMEOUT_S), (
             f'{process.name} not up (exit {process.proc.poll()}):\n{process.log()}')
@@ -139,7 +90,7 @@ def odometry_state(msg: Any) -> np.ndarray:
                      twist.angular.y, twist.angular.z])
 
 
-def subscribe_odometry(probe, node: VehicleProcess):
+def subscribe_odometry(probe, node: NodeProcess):
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy
@@ -149,7 +100,7 @@ def subscribe_odometry(probe, node: VehicleProcess):
     return probe.subscribe(node.topic('odometry'), Odometry, qos)
 
 
-def subscribe_array(probe, node: VehicleProcess, name: str):
+def subscribe_array(probe, node: NodeProcess, name: str):
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
@@ -158,7 +109,7 @@ def subscribe_array(probe, node: VehicleProcess, name: str):
     return probe.subscribe(node.topic(name), Float64MultiArray, qos)
 
 
-def subscribe_mode(probe, node: VehicleProcess):
+def subscribe_mode(probe, node: NodeProcess):
     from rclpy.qos import DurabilityPolicy
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy
@@ -172,7 +123,7 @@ def subscribe_mode(probe, node: VehicleProcess):
 class SetpointStream:
     """Publishes a constant setpoint from a probe timer until stopped."""
 
-    def __init__(self, probe, node: VehicleProcess, values, period_s: float = 0.01) -> None:
+    def __init__(self, probe, node: NodeProcess, values, period_s: float = 0.01) -> None:
         from auv_fault_recovery.conversions import array_msg
         from rclpy.qos import DurabilityPolicy
         from rclpy.qos import QoSProfile
@@ -207,7 +158,7 @@ def wait_for_sim_time(inbox, sim_ns: int, timeout: float = WAIT_S) -> bool:
     return inbox.wait_for(lambda msgs: bool(msgs) and stamp_ns(msgs[-1]) >= sim_ns, timeout)
 
 
-def set_parameters(probe, node: VehicleProcess, atomically: bool = False,
+def set_parameters(probe, node: NodeProcess, atomically: bool = False,
                    **values: Any) -> list:
     """
     Set parameters through the node's parameter services; return the results.
@@ -228,7 +179,7 @@ def set_parameters(probe, node: VehicleProcess, atomically: bool = False,
     return [result.result] if atomically else list(result.results)
 
 
-def get_parameter(probe, node: VehicleProcess, name: str) -> Any:
+def get_parameter(probe, node: NodeProcess, name: str) -> Any:
     from rclpy.parameter import parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
 
@@ -405,7 +356,7 @@ def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
     stream.stop()
 
 
-def latest_sim_s(probe, node: VehicleProcess) -> float:
+def latest_sim_s(probe, node: NodeProcess) -> float:
     """Return the node's sim time now, from a fresh odometry message."""
     odometry = subscribe_odometry(probe, node)
     assert odometry.wait_for_count(1, WAIT_S)

@@ -1,0 +1,80 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""A node's console script as a subprocess in a namespace of its own, its output in a log."""
+
+import math
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+from typing import Any
+
+from repo_paths import console_script
+
+STOP_TIMEOUT_S = 15.0
+
+
+def ros_value(value: Any) -> str:
+    """Return a value as `-p name:=value` parses it back to the same type."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def namespace_for(request) -> str:
+    """Return a ROS namespace made from the test's name (so tests never share topics)."""
+    return '/' + re.sub(r'\W', '_', request.node.name).strip('_')[:60]
+
+
+class NodeProcess:
+    """A console-script node as a subprocess in a namespace, its output in a log file."""
+
+    def __init__(self, node: str, namespace: str, log_path: Path, params: dict,
+                 params_file: Path | None = None) -> None:
+        self.namespace = namespace
+        self.name = f'{namespace}/{node}'
+        self.log_path = log_path
+        cmd = [str(console_script(node)), '--ros-args', '-r', f'__ns:={namespace}']
+        if params_file is not None:
+            cmd += ['--params-file', str(params_file)]
+        for key, value in params.items():
+            cmd += ['-p', f'{key}:={ros_value(value)}']
+        self._log = open(log_path, 'w')
+        self.proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=self._log,
+                                     stderr=subprocess.STDOUT)
+
+    def topic(self, name: str) -> str:
+        """Return the node's topic `name` in its namespace."""
+        return f'{self.namespace}/{name}'
+
+    def log(self) -> str:
+        """Return what the node printed so far."""
+        return self.log_path.read_text()
+
+    def stop(self) -> int:
+        """Send SIGINT and return the exit code (kill and raise after STOP_TIMEOUT_S)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise
+        finally:
+            self._log.close()
