@@ -89,7 +89,9 @@ def plan_setup(plan: dict, vehicle: VehicleConfig, faults: FaultState,
                         horizon=float(plan['horizon_s']), dt=float(plan['dt_s']),
                         velocity_weight=float(velocity_weight), tolerance=float(tolerance),
                         basis_order=int(plan['fourier_order']),
-                        driven=tuple(int(j) for j in plan['driven']))
+                        driven=tuple(int(j) for j in plan['driven']),
+                        basis_horizon=plan.get('basis_horizon_s'),
+                        basis_offset=float(plan.get('basis_offset_s', 0.0)))
 
 
 def plan_thetas(plan: dict, setup: RolloutSetup) -> np.ndarray:

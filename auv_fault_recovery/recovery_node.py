@@ -393,8 +393,12 @@ class RecoveryNode(Node):
             start[2] = old.start[2]
             horizon = remaining_horizon(mission_end - plan_start, switch_s - plan_start,
                                         setup_args['dt'], self._values['min_replan_horizon_s'])
+            # The new plan continues the running plan's policy time on its basis, so the
+            # running plan, shifted, is exactly one of the starting candidates.
             setup = RolloutSetup(self._vehicle, old.faults, tuple(start), tuple(goal[:2]),
-                                 **{**setup_args, 'horizon': horizon})
+                                 **{**setup_args, 'horizon': horizon},
+                                 basis_horizon=old.basis.horizon,
+                                 basis_offset=old.basis_offset + (switch_s - plan_start))
             initial = None
             if warm:
                 seeds = [self._library.lookup(setup)]
@@ -585,6 +589,7 @@ class RecoveryNode(Node):
                    'fourier_order': setup.basis_order, 'target': list(setup.target),
                    'thrusters': list(self._vehicle.thruster_names),
                    'driven': list(setup.driven), 'start_state': list(setup.start),
+                   'basis_horizon_s': setup.basis.horizon, 'basis_offset_s': setup.basis_offset,
                    'setpoints': plan.setpoints.tolist(), **plan.summary()}
         self._plan_pub.publish(conversions.json_msg(payload))
         path = Path()

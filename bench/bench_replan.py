@@ -24,13 +24,17 @@ Gaussian command noise; the planner knows none of it. Each scenario runs 30 nois
     `--lead` s later from the state predicted under the running plan; no replan is started
     after the first plan's horizon, and the run ends with the last plan.
 Warm start: evaluations until the best candidate's noiseless final error is <= 0.2 m, for a
-replan 5 s into the default plan, cold against warm-started.
+replan 5 s into the default plan from the state the mismatched truth (with the current, without
+noise) has reached by then, cold against warm-started with the running plan: the replan
+continues the running plan's basis (basis_offset), so the running plan is in the first
+population exactly, but it no longer reaches the target from the true state.
 """
 
 import argparse
 import dataclasses
 import time
 
+from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
 from auv_fault_recovery.core.receding_horizon import plan_commands, predict_under_plan, \
@@ -82,7 +86,8 @@ def fly(options, vehicle, truth, faults, replan: bool, seed: int, plan_cache: di
             predicted = predict_under_plan(setup, theta, state, t - start, options.lead)
             horizon = remaining_horizon(first_end, switch, dt, options.min_horizon)
             new_setup = RolloutSetup(vehicle, known_faults, tuple(predicted), TARGET,
-                                     horizon=horizon)
+                                     horizon=horizon, basis_horizon=setup.basis.horizon,
+                                     basis_offset=setup.basis_offset + switch - start)
             warm = None
             if known_faults == setup.faults:
                 warm = shifted_warm_start(setup, theta, switch - start, new_setup)[None]
@@ -98,8 +103,7 @@ def fly(options, vehicle, truth, faults, replan: bool, seed: int, plan_cache: di
             setup, theta, start = pending[0].setup, pending[0].theta, pending[1]
             end = max(end, start + setup.horizon)
             pending = None
-        command = plan_commands(vehicle, setup.faults, setup.driven, setup.basis, theta,
-                                t - start, state, setup.start[2])
+        command = plan_commands(setup, theta, t - start, state, setup.start[2])
         command = command + rng.normal(0.0, options.noise, size=command.shape)
         state = simulate_step(truth, true_faults, state, command, dt,
                               current_ned=np.array([0.0, options.current, 0.0]))
@@ -130,9 +134,19 @@ def warm_start_ratio(options, vehicle) -> float:
     state = initial_state(vehicle, position=(0.0, 0.0, 5.0))
     first = plan_recovery(RolloutSetup(vehicle, faults, tuple(state), TARGET),
                           PlannerSettings(threads=1))
-    later = predict_under_plan(first.setup, first.theta, state, 0.0, 5.0)
-    setup = RolloutSetup(vehicle, faults, tuple(later), TARGET, horizon=55.0)
+    truth = truth_vehicle(vehicle, options.mismatch)
+    later = np.array(state)
+    for k in range(50):                     # 5 s of the plan in the true water
+        command = plan_commands(first.setup, first.theta, k * 0.1, later, state[2])
+        later = simulate_step(truth, faults, later, command, 0.1,
+                              current_ned=np.array([0.0, options.current, 0.0]))
+    later[dynamics.STATE_ROTOR_OFFSET:] = 0.0   # as the node does: rotor speeds unmeasured
+    setup = RolloutSetup(vehicle, faults, tuple(later), TARGET, horizon=55.0,
+                         basis_horizon=first.setup.basis.horizon, basis_offset=5.0)
     warm = shifted_warm_start(first.setup, first.theta, 5.0, setup)[None]
+    as_is = batched_rollout(setup, warm).final_state[0, :2]
+    print(f'warm start: the running plan from the true state at 5 s would end '
+          f'{np.linalg.norm(as_is - np.array(TARGET)):.3f} m from the target')
     counts = {'cold': [], 'warm': []}
     for seed in range(options.warm_seeds):
         for label, initial in (('cold', None), ('warm', warm)):

@@ -126,9 +126,7 @@ class RecoveryPlan:
 
     def driven_commands(self, t: float) -> np.ndarray:
         """Return the policy's commands for the driven thrusters at plan time t (clipped)."""
-        basis = self.setup.basis
-        theta = self.theta.reshape(len(self.setup.driven), basis.size)
-        raw = basis.commands(theta, np.array([t]))[0]
+        raw = self.setup.policy_commands(self.theta, np.array([t]))[0]
         vehicle = self.setup.vehicle
         driven = list(self.setup.driven)
         return np.clip(raw, vehicle.command_min[driven], vehicle.command_max[driven])

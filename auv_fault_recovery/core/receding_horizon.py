@@ -21,43 +21,38 @@ state the model predicts under the running plan at the moment the new one takes 
 hand-over is bumpless: the commands follow the old plan up to the switch and the new plan from
 its first step on, with nothing in between.
 
-Warm starts: the running plan shifted in time, refitted on the new horizon's basis by least
-squares (the two Fourier bases differ when the horizon changes), and earlier plans for the same
-fault signature and a similar goal relative to the vehicle (PlanLibrary) seed the population.
+Warm starts: the running plan shifted in time and earlier plans for the same fault signature
+and a similar goal relative to the vehicle (PlanLibrary) seed the population. A replan keeps its
+predecessor's basis and continues its policy time (RolloutSetup.basis_offset), so the shifted
+plan is the old theta itself, exactly; on another basis it is refitted by least squares.
 """
 
 from dataclasses import dataclass, field
 import math
 
 from auv_fault_recovery.core import dynamics
-from auv_fault_recovery.core.faults import FaultState
-from auv_fault_recovery.core.policy import FourierBasis
 from auv_fault_recovery.core.rollout import hold_commands, RolloutSetup, simulate_step
-from auv_fault_recovery.core.vehicle import VehicleConfig
 import numpy as np
 
 
-def plan_commands(vehicle: VehicleConfig, faults: FaultState, driven: tuple, basis: FourierBasis,
-                  theta: np.ndarray, t: float, state: np.ndarray, z_ref: float) -> np.ndarray:
+def plan_commands(setup: RolloutSetup, theta: np.ndarray, t: float, state: np.ndarray,
+                  z_ref: float) -> np.ndarray:
     """Return the full command vector of a plan at plan time t: policy, depth hold, zeros."""
-    command = hold_commands(vehicle, faults, state, z_ref)
-    if driven and 0.0 <= t < basis.horizon:
-        raw = basis.commands(np.asarray(theta).reshape(len(driven), basis.size),
-                             np.array([t]))[0]
-        command[list(driven)] = np.clip(raw, vehicle.command_min[list(driven)],
-                                        vehicle.command_max[list(driven)])
+    vehicle, driven = setup.vehicle, list(setup.driven)
+    command = hold_commands(vehicle, setup.faults, state, z_ref)
+    if driven and 0.0 <= t < setup.horizon:
+        raw = setup.policy_commands(theta, np.array([t]))[0]
+        command[driven] = np.clip(raw, vehicle.command_min[driven], vehicle.command_max[driven])
     return command
 
 
 def predict_under_plan(setup: RolloutSetup, theta: np.ndarray, state: np.ndarray,
                        plan_time: float, duration: float) -> np.ndarray:
     """Return the state after `duration` s flying a plan from plan time `plan_time` on."""
-    basis = setup.basis
     z_ref = setup.start[2]
     steps = max(0, int(round(duration / setup.dt)))
     for k in range(steps):
-        command = plan_commands(setup.vehicle, setup.faults, setup.driven, basis, theta,
-                                plan_time + k * setup.dt, state, z_ref)
+        command = plan_commands(setup, theta, plan_time + k * setup.dt, state, z_ref)
         state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
     return state
 
@@ -68,29 +63,38 @@ def remaining_horizon(horizon: float, elapsed: float, dt: float, minimum: float)
     return max(dt, math.floor(left / dt + 1e-9) * dt)
 
 
+def continued_setup(setup: RolloutSetup, shift: float, **changes) -> RolloutSetup:
+    """Return a replan's setup: `setup`'s basis continued `shift` s later, with `changes`."""
+    return setup.with_changes(basis_horizon=setup.basis.horizon,
+                              basis_offset=setup.basis_offset + shift, **changes)
+
+
 def shifted_warm_start(setup: RolloutSetup, theta: np.ndarray, shift: float,
                        new_setup: RolloutSetup) -> np.ndarray:
     """
     Return parameters on new_setup's basis whose commands follow the old plan from `shift` on.
 
-    Per driven thruster, least squares of theta_new^T phi_new(tau) on u_old(tau + shift) over
-    the new horizon's steps; thrusters the old plan did not drive start at 0. Clipped to the
-    new bounds.
+    When new_setup continues the old basis `shift` s later (continued_setup), that is theta
+    itself, exactly. Otherwise, per driven thruster, least squares of theta_new^T phi_new(tau)
+    on u_old(tau + shift) over the new horizon's steps (the old commands held after the old
+    horizon); thrusters the old plan did not drive start at 0. Clipped to the new bounds.
     """
+    bounds = new_setup.parameter_bounds()
+    continued = (new_setup.basis == setup.basis and new_setup.driven == setup.driven and
+                 abs(new_setup.basis_offset - setup.basis_offset - shift) <= 1e-9)
+    if continued:
+        return np.clip(np.asarray(theta, dtype=float), bounds[:, 0], bounds[:, 1])
     tau = new_setup.step_times()
     phi_new = new_setup.features()
-    old_basis = setup.basis
-    old_theta = np.asarray(theta).reshape(len(setup.driven), old_basis.size)
+    old_commands = setup.policy_commands(theta, np.minimum(tau + shift, setup.horizon))
     rows = []
     for j in new_setup.driven:
         if j in setup.driven:
-            u_old = old_basis.commands(old_theta[[setup.driven.index(j)]],
-                                       np.minimum(tau + shift, setup.horizon))[:, 0]
-            fitted, *_ = np.linalg.lstsq(phi_new, u_old, rcond=None)
+            fitted, *_ = np.linalg.lstsq(phi_new, old_commands[:, setup.driven.index(j)],
+                                         rcond=None)
         else:
             fitted = np.zeros(new_setup.basis.size)
         rows.append(fitted)
-    bounds = new_setup.parameter_bounds()
     return np.clip(np.concatenate(rows), bounds[:, 0], bounds[:, 1])
 
 
@@ -100,6 +104,11 @@ def relative_goal(state: np.ndarray, target) -> np.ndarray:
     offset = np.asarray(target, dtype=float)[:2] - state[:2]
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]])
+
+
+def _basis_key(setup: RolloutSetup) -> tuple:
+    """Return what makes a theta mean the same commands: horizon, basis T and offset."""
+    return (setup.horizon, setup.basis.horizon, setup.basis_offset)
 
 
 @dataclass
@@ -120,7 +129,7 @@ class PlanLibrary:
         """Store a plan's parameters under its fault signature and relative goal."""
         if self.capacity <= 0:
             return
-        self.entries.append((setup.faults.signature(), setup.horizon, setup.basis_order,
+        self.entries.append((setup.faults.signature(), _basis_key(setup), setup.basis_order,
                              tuple(setup.driven), relative_goal(np.array(setup.start),
                                                                 setup.target),
                              np.array(theta, dtype=float)))
@@ -130,11 +139,11 @@ class PlanLibrary:
         """Return up to `count` stored parameter vectors for a problem like `setup`."""
         goal = relative_goal(np.array(setup.start), setup.target)
         matches = []
-        for signature, horizon, order, driven, entry_goal, theta in self.entries:
+        for signature, basis_key, order, driven, entry_goal, theta in self.entries:
             if (signature, order, driven) != (setup.faults.signature(), setup.basis_order,
                                               tuple(setup.driven)):
                 continue
-            if abs(horizon - setup.horizon) > 1e-9:
+            if not np.allclose(basis_key, _basis_key(setup), rtol=0.0, atol=1e-9):
                 continue
             distance = float(np.linalg.norm(entry_goal - goal))
             if distance <= self.radius_m:

@@ -144,6 +144,11 @@ class RolloutSetup:
     tolerance: float = 0.02                # epsilon for the time to target, m
     basis_order: int = 3
     driven: tuple | None = None            # thrusters the policy drives; None derives them
+    # A replan continues its predecessor's policy time: u(t) = theta^T phi(t + basis_offset)
+    # on the predecessor's basis (period 2 basis_horizon), so that the running plan, shifted,
+    # is exactly representable (theta unchanged) and seeds the search as it is.
+    basis_horizon: float | None = None     # T of the Fourier basis, s; None = horizon
+    basis_offset: float = 0.0              # policy time at step 0, s
     roles: tuple = field(init=False)
 
     def __post_init__(self) -> None:
@@ -176,7 +181,13 @@ class RolloutSetup:
             raise ValueError(f'velocity_weight must be >= 0, got {self.velocity_weight!r}')
         if not (math.isfinite(self.tolerance) and self.tolerance > 0.0):
             raise ValueError(f'tolerance must be > 0, got {self.tolerance!r}')
-        FourierBasis(self.basis_order, self.horizon)
+        if self.basis_horizon is not None:
+            object.__setattr__(self, 'basis_horizon', float(self.basis_horizon))
+        if not (math.isfinite(self.basis_offset) and self.basis_offset >= 0.0):
+            raise ValueError(f'basis_offset must be >= 0, got {self.basis_offset!r}')
+        object.__setattr__(self, 'basis_offset', float(self.basis_offset))
+        FourierBasis(self.basis_order, self.horizon if self.basis_horizon is None
+                     else self.basis_horizon)
         controllable = self.faults.controllable()
         if self.driven is None:
             driven = tuple(i for i in self.vehicle.indices_in_group('horizontal')
@@ -201,7 +212,8 @@ class RolloutSetup:
     @property
     def basis(self) -> FourierBasis:
         """Return the policy's Fourier basis."""
-        return FourierBasis(self.basis_order, self.horizon)
+        return FourierBasis(self.basis_order, self.horizon if self.basis_horizon is None
+                            else self.basis_horizon)
 
     @property
     def parameter_count(self) -> int:
@@ -221,14 +233,22 @@ class RolloutSetup:
         return np.arange(self.steps) * self.dt
 
     def features(self) -> np.ndarray:
-        """Return phi(t_k), shape (K, basis size)."""
-        return self.basis.features(self.step_times())
+        """Return phi(t_k + basis_offset), shape (K, basis size)."""
+        return self.basis.features(self.step_times() + self.basis_offset)
+
+    def policy_commands(self, theta: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Return the unclipped commands (len(t), driven) of theta at plan times t."""
+        basis = self.basis
+        theta = np.asarray(theta, dtype=float).reshape(len(self.driven), basis.size)
+        return basis.commands(theta, np.atleast_1d(np.asarray(t, dtype=float)) +
+                              self.basis_offset)
 
     def with_changes(self, **changes) -> 'RolloutSetup':
         """Return a copy with some fields changed (driven and roles derived again)."""
         fields = {name: getattr(self, name) for name in (
             'vehicle', 'faults', 'start', 'target', 'horizon', 'dt', 'velocity_weight',
-            'target_velocity', 'tolerance', 'basis_order', 'driven')}
+            'target_velocity', 'tolerance', 'basis_order', 'driven', 'basis_horizon',
+            'basis_offset')}
         if 'faults' in changes and 'driven' not in changes:
             fields['driven'] = None
         fields.update(changes)

@@ -33,6 +33,15 @@ rollouts themselves. test_search.py holds this solver to scipy's result quality 
 evaluations on Rastrigin and Rosenbrock.
 
 Bounds: a mutant component outside its bounds is redrawn uniformly inside them, as scipy does.
+
+Warm starts (`initial`): the seeds go in as they are, and `warm_share` of every island is drawn
+around them; the rest stays uniform, for diversity. Measured (bench_replan.py, a replan 5 s
+into the default plan from the state the mismatched vehicle really reached, where the running
+plan would end 0.23 m off; evaluations until the best ends within 0.2 m, median of 5 seeds,
+cold 14 880): the seed alone 10 400 (0.70 of cold); share 0.5 with sigma 0.05 of the range
+5 360 (0.36), sigma 0.02 2 560 (0.17), sigma 0.01 1 040 (0.07); share 0.75, sigma 0.01 800.
+The default is share 0.5, sigma 0.01: the predecessors' "90 % fewer evaluations", with half of
+every island still exploring.
 """
 
 from dataclasses import dataclass
@@ -57,6 +66,11 @@ class SearchSettings:
     crossover: float = 0.95              # CR
     max_generations: int = 600
     deadline_s: float = math.inf         # wall-clock budget; the best so far is returned
+    # Warm starts: besides the seeds themselves, this share of every island is drawn around
+    # them (Gaussian, sigma = warm_sigma x each parameter's range), so that DE/rand/1 has
+    # difference vectors on the seeds' scale instead of one good member among random ones.
+    warm_share: float = 0.5
+    warm_sigma: float = 0.01
     stall_generations: int = 40          # stop when no island improved its best by more than
     stall_tolerance: float = 1e-4        # this fraction over that many generations
     seed: int | None = 0
@@ -81,6 +95,10 @@ class SearchSettings:
         if int(self.stall_generations) != self.stall_generations or self.stall_generations < 1:
             raise ValueError(f'stall_generations must be an integer >= 1, got '
                              f'{self.stall_generations!r}')
+        if not (0.0 <= self.warm_share <= 1.0):
+            raise ValueError(f'warm_share must be in [0, 1], got {self.warm_share!r}')
+        if not (math.isfinite(self.warm_sigma) and self.warm_sigma >= 0.0):
+            raise ValueError(f'warm_sigma must be >= 0, got {self.warm_sigma!r}')
         if not (self.stall_tolerance >= 0.0):
             raise ValueError(f'stall_tolerance must be >= 0, got {self.stall_tolerance!r}')
 
@@ -146,6 +164,13 @@ def differential_evolution(objective: Objective, bounds: np.ndarray,
                           bounds[:, 1])
         if initial.shape[1] != dimension:
             raise ValueError(f'initial candidates must have {dimension} parameters')
+        around = int(round(settings.warm_share * size))
+        for island in range(islands):
+            for member in range(around):
+                seed = initial[(island + member * islands) % len(initial)]
+                population[island, member] = np.clip(
+                    seed + settings.warm_sigma * span * rng.standard_normal(dimension),
+                    bounds[:, 0], bounds[:, 1])
         for index, candidate in enumerate(initial[:islands * size]):
             population[index % islands, index // islands] = candidate
     costs = _evaluate(objective, population)

@@ -15,9 +15,10 @@
 """Receding-horizon helpers: prediction under a plan, warm starts and the plan library."""
 
 from auv_fault_recovery.core.faults import FaultState
-from auv_fault_recovery.core.receding_horizon import PlanLibrary, predict_under_plan, \
-    relative_goal, remaining_horizon, shifted_warm_start
-from auv_fault_recovery.core.rollout import initial_state, reference_rollout, RolloutSetup
+from auv_fault_recovery.core.receding_horizon import continued_setup, PlanLibrary, \
+    predict_under_plan, relative_goal, remaining_horizon, shifted_warm_start
+from auv_fault_recovery.core.rollout import batched_rollout, initial_state, reference_rollout, \
+    RolloutSetup
 import numpy as np
 import pytest
 
@@ -47,6 +48,34 @@ def test_shifted_warm_start_follows_the_old_commands(surge_failure) -> None:
     old = surge_failure.basis.commands(theta, tau + shift)
     new = later.basis.commands(fitted, tau)
     assert np.sqrt(np.mean((old - new) ** 2)) < 0.05 * max(1e-9, np.abs(old).max())
+
+
+def test_a_continued_basis_flies_the_running_plan_on_exactly(surge_failure) -> None:
+    theta = np.random.default_rng(5).uniform(-0.5, 0.5, surge_failure.parameter_count)
+    shift = 12.0
+    switch_state = predict_under_plan(surge_failure, theta, np.array(surge_failure.start), 0.0,
+                                      shift)
+    later = continued_setup(surge_failure, shift, start=tuple(switch_state), horizon=48.0)
+    assert later.basis == surge_failure.basis and later.basis_offset == pytest.approx(shift)
+    warm = shifted_warm_start(surge_failure, theta, shift, later)
+    assert np.array_equal(warm, theta)
+    old = batched_rollout(surge_failure, theta[None], record=True)
+    new = batched_rollout(later, warm[None], record=True)
+    steps = round(shift / surge_failure.dt)
+    driven = list(surge_failure.driven)
+    assert np.allclose(new.commands[0][:, driven], old.commands[0, steps:][:, driven],
+                       atol=1e-12)
+    # The depth hold keeps the depth at the replan's start, not the first plan's: near enough.
+    assert np.abs(new.states[0, :, :2] - old.states[0, steps:, :2]).max() < 1e-3
+    # A second continuation adds up: the policy time is the plan's, wherever it started.
+    again = continued_setup(later, 6.0, horizon=42.0)
+    assert again.basis_offset == pytest.approx(18.0)
+    assert np.allclose(again.features(), surge_failure.features()[180:], atol=1e-12)
+
+
+def test_a_negative_basis_offset_is_rejected(surge_failure) -> None:
+    with pytest.raises(ValueError, match='basis_offset'):
+        surge_failure.with_changes(basis_offset=-1.0)
 
 
 def test_remaining_horizon_is_whole_steps_and_never_below_the_minimum() -> None:

@@ -134,9 +134,31 @@ def test_warm_start_candidates_enter_the_population() -> None:
     assert result.history[0] == pytest.approx(0.0)
 
 
+@pytest.mark.parametrize('share', [0.0, 0.5, 1.0])
+def test_warm_share_of_each_island_starts_around_the_seeds(share: float) -> None:
+    bounds = np.array([[-1.0, 1.0]] * 4)
+    seed = np.full((1, 4), 0.3)
+    calls = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return sphere(x)
+
+    settings = SearchSettings(islands=2, population_factor=5.0, max_generations=1, seed=1,
+                              warm_share=share, warm_sigma=0.01)
+    differential_evolution(objective, bounds, settings, initial=seed)
+    first = calls[0].reshape(2, settings.island_size(4), 4)
+    near = np.all(np.abs(first - seed) <= 4 * 0.01 * 2.0, axis=2)   # 4 sigma of the range
+    around = round(share * settings.island_size(4))
+    # Island 0 also holds the seed itself (in its first slot); random members are never that
+    # close in all four parameters (chance about 1e-5 each).
+    assert near.sum(axis=1).tolist() == [max(1, around), around]
+
+
 @pytest.mark.parametrize('kwargs', [
     {'population_factor': 0}, {'islands': 0}, {'mutation': (0.9, 0.8)}, {'crossover': 1.5},
     {'max_generations': 0}, {'deadline_s': 0.0}, {'stall_generations': 0},
+    {'warm_share': 1.5}, {'warm_sigma': -0.1},
 ])
 def test_invalid_settings_are_rejected(kwargs: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):
