@@ -30,7 +30,9 @@ AsyncParameterClient). The fault monitor isolates it, the recovery node holds (z
 thrust, depth hold) while it plans from the state predicted for the plan start, then flies the
 selected policy for the horizon T (60 s) and reports done. On its defaults the recovery node
 replans, warm-started, whenever the vehicle leaves the predicted path by replan_deviation_m
-(0.1 m); --recovery-param replan_deviation_m=0 gives the paper's single open-loop plan. The
+(0.1 m) or the running plan is predicted to end more than replan_end_error_m (0.1 m) from the
+goal; --recovery-param replan_deviation_m=0 --recovery-param replan_end_error_m=0 gives the
+paper's single open-loop plan. The
 vehicle coasts on during the hold, so the plan starts closer to the goal (the summary says how
 close); the hold lasts (deadline_s + start_margin_s) of wall time, i.e. that
 times --rtf of sim time.
@@ -800,6 +802,7 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
               f'{_num(result.get("predicted_final_error_m"), ".3f")} m')
         settings = record['recovery_parameters']
         print(f'replanning (replan_deviation_m {settings.get("replan_deviation_m")}, '
+              f'replan_end_error_m {settings.get("replan_end_error_m")}, '
               f'replan_period_s {settings.get("replan_period_s")}): '
               f'{result.get("replans", 0)} replan(s)' +
               (': ' + '; '.join(result['replan_reasons']) if result.get('replan_reasons')

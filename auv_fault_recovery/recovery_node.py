@@ -110,6 +110,10 @@ PARAMETERS: dict[str, tuple] = {
                            '0 = off (the paper). Half the 0.2 m success radius: with it the '
                            'default demo reached the goal on 3 seeds of 3 (0.05 to 0.08 m), '
                            'without it 1 of 2 at the 0.8 s deadline.', (0.0, 1000.0), False),
+    'replan_end_error_m': (0.1, 'Replan when the running plan is predicted to end this far '
+                           'from the goal, while more than min_replan_horizon_s is left (the '
+                           'running plan seeds the search, so the replan refines it); 0 = off '
+                           '(the paper).', (0.0, 1000.0), False),
     'min_replan_horizon_s': (10.0, 'A replan plans over the remaining horizon, at least this.',
                              (0.5, 600.0), False),
     'warm_start': (True, 'Seed the search with the running plan (shifted) and with earlier '
@@ -527,7 +531,7 @@ class RecoveryNode(Node):
         self._publish_status()
 
     def _check_replan(self, now: float, t: float, plan: RecoveryPlan, odometry) -> None:
-        """Start a replan when the period has passed or the vehicle left the predicted path."""
+        """Start a replan: period, the vehicle off the predicted path, the plan off the goal."""
         with self._lock:
             mission_end, last = self._mission_end_s, self._last_replan_s
             first_start = mission_end - (plan.setup.horizon if self._replans == 0 else math.nan)
@@ -544,6 +548,14 @@ class RecoveryNode(Node):
             deviation = float(np.linalg.norm(odometry[1][:2] - plan.predicted_states[k, :2]))
             if deviation > threshold:
                 self._start_replan(f'deviation {deviation:.2f} m')
+                return
+        # A plan that is predicted to miss the goal (the search ran out of time) is refined
+        # while it flies; never in its last min_replan_horizon_s, so it does not extend the
+        # mission.
+        end_threshold = self._values['replan_end_error_m']
+        if (end_threshold > 0.0 and plan.predicted_final_error > end_threshold and
+                mission_end - now > self._values['min_replan_horizon_s']):
+            self._start_replan(f'plan ends {plan.predicted_final_error:.2f} m from the goal')
 
     def _distance_to_goal(self) -> float:
         with self._lock:

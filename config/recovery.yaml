@@ -28,6 +28,7 @@ recovery_node:
     threads: 1                  # leave a core to the executor and DDS (see the node's docs)
     replan_period_s: 0.0        # 0 = the paper's single open-loop plan; 5.0 in bench_replan.py
     replan_deviation_m: 0.1     # [ours] half the 0.2 m success radius; 0 = off (paper)
+    replan_end_error_m: 0.1     # [ours] refine a plan predicted to miss by more; 0 = off (paper)
     min_replan_horizon_s: 10.0  # [ours]
     warm_start: true
     plan_library_size: 50

@@ -40,9 +40,11 @@ from auv_fault_recovery.recovery_node import LATCHED, RecoveryNode  # noqa: I100
 VEHICLE = load_default_vehicle()
 NAMES = VEHICLE.thruster_names
 # A small, fast search: these tests are about the node, not about plan quality.
-# The stand-in vehicle below does not follow the plan: no replans on deviation (tested apart).
+# The stand-in vehicle below does not follow the plan, and 30 generations give a rough plan: no
+# replans on deviation or on the plan's end (each tested apart).
 QUICK = ['-p', 'max_generations:=30', '-p', 'deadline_s:=2.0', '-p', 'start_margin_s:=0.3',
-         '-p', 'horizon_s:=20.0', '-p', 'threads:=1', '-p', 'replan_deviation_m:=0.0']
+         '-p', 'horizon_s:=20.0', '-p', 'threads:=1', '-p', 'replan_deviation_m:=0.0',
+         '-p', 'replan_end_error_m:=0.0']
 
 
 class Vehicle:
@@ -317,6 +319,26 @@ def test_replans_when_the_vehicle_leaves_the_predicted_path(probe, start_node) -
                            60.0)
     reasons = {s.get('last_replan_reason', '') for s in statuses(status)}
     assert any(r.startswith('deviation') for r in reasons)
+
+
+def test_a_plan_predicted_to_miss_the_goal_is_refined_while_it_flies(probe, start_node) -> None:
+    start_node('recovery_node', *QUICK, '-p', 'replan_end_error_m:=0.01', '-p',
+               'horizon_s:=30.0', '-p', 'max_generations:=3')
+    assert probe.wait_for_node_ready('recovery_node', 30.0)
+    status = probe.subscribe('recovery/status', String, LATCHED)
+    plans = probe.subscribe('recovery/plan', String, LATCHED)
+    vehicle = Vehicle(probe)
+    vehicle.publish_goal(3.0, 0.0)
+    vehicle.publish_faults(FaultState.with_dead(5, [0]))
+    assert plans.wait_for_count(2, 60.0)
+    first, second = plan_messages(plans)[:2]
+    assert first['predicted_final_error_m'] > 0.01      # 3 generations: far off
+    reasons = {s.get('last_replan_reason', '') for s in statuses(status)}
+    assert any(r.startswith('plan ends') for r in reasons), reasons
+    # The refinement continues the running plan's policy time and basis.
+    assert second['basis_horizon_s'] == first['basis_horizon_s'] == 30.0
+    assert second['basis_offset_s'] == pytest.approx(second['start_time_s'] -
+                                                     first['start_time_s'])
 
 
 def test_a_partial_fault_is_planned_with_not_dropped(probe, recovery) -> None:
