@@ -518,13 +518,13 @@ def figure_commands(path: Path, setpoints: np.ndarray, dt: float, names: Sequenc
 
 def figure_closed_loop(path: Path, odometry: np.ndarray, events: dict, goal: Sequence[float],
                        predicted: np.ndarray | None, near: float, tolerance: float,
-                       time_offset: float = 0.0) -> None:
+                       time_offset: float = 0.0, replan_starts: Sequence[float] = ()) -> None:
     """
     Plot the mock vehicle's recorded trajectory (nominal, fault, hold, recovery) and the plan.
 
     odometry: (N, 3) rows (sim time s, x, y). events: name -> sim time (fault_injected,
     fault_detected, plan_start, done; missing ones are skipped). The time axis shows sim time
-    minus time_offset (the mission start).
+    minus time_offset (the mission start); replan_starts: sim times at which a replan took over.
     """
     plt = _pyplot()
     odometry = np.asarray(odometry, dtype=float)
@@ -543,7 +543,7 @@ def figure_closed_loop(path: Path, odometry: np.ndarray, events: dict, goal: Seq
     if predicted is not None and len(predicted):
         predicted = np.asarray(predicted, dtype=float)
         ax.plot(predicted[:, 0], predicted[:, 1], 'k--', linewidth=1.0,
-                label='predicted by the plan')
+                label='predicted by the last plan')
     for name, marker in (('fault_injected', 'rx'), ('fault_detected', 'm^'),
                          ('plan_start', 'gs')):
         when = events.get(name)
@@ -567,6 +567,9 @@ def figure_closed_loop(path: Path, odometry: np.ndarray, events: dict, goal: Seq
         if when is not None and math.isfinite(when):
             ax_d.axvline(when - time_offset, color=colour, linewidth=0.8,
                          label=name.replace('_', ' '))
+    for index, when in enumerate(replan_starts):
+        ax_d.axvline(when - time_offset, color='0.5', linestyle=':', linewidth=0.9,
+                     label='replan takes over' if index == 0 else None)
     ax_d.set_xlabel('mission time [s] (sim time since the goal was sent)')
     ax_d.set_ylabel('distance to goal [m]')
     ax_d.grid(True, which='both', alpha=0.3)
@@ -690,6 +693,15 @@ def _event_times(record: dict, result: dict) -> dict:
     return {k: float(v) for k, v in events.items() if v is not None and math.isfinite(v)}
 
 
+def _replan_starts(record: dict) -> list:
+    """Return the sim times at which the plans after the recovery plan took over."""
+    chosen = recovery_plan(record)
+    if chosen is None:
+        return []
+    later = [plan for _, wall, plan in record.get('plans', []) if wall > chosen[1]]
+    return [float(plan['start_time_s']) for plan in later if 'start_time_s' in plan]
+
+
 def _transitions(statuses: Sequence) -> list:
     """Return the status changes: [{'sim_s', 'state', 'reason'}] without the repeats."""
     changes = []
@@ -798,7 +810,8 @@ def write_report(output: Path, record: dict, result: dict, options: dict,
         figure_closed_loop(output / 'closed_loop.png', odometry, events, record['goal'],
                            predicted, float(recovery.get('near_m', 0.2)),
                            float(recovery.get('tolerance_m', 0.02)),
-                           float(offset) if offset is not None else 0.0)
+                           float(offset) if offset is not None else 0.0,
+                           replan_starts=_replan_starts(record))
         files.append('closed_loop.png')
     with open(output / 'results.json', 'w') as handle:
         json.dump(to_jsonable(results), handle, indent=1)
