@@ -192,6 +192,8 @@ class RecoveryNode(Node):
         self._replans = 0
         self._last_replan_s = math.nan
         self._last_replan_reason = ''
+        self._replan_retry_s = -math.inf            # node clock: no replan before this
+        self._end_error_replanned = None            # (plan, its predicted final error)
         self._mission_end_s = math.nan
         self._library = PlanLibrary(capacity=self._values['plan_library_size'])  # 0 = none
         self._last_status_wall = 0.0
@@ -383,7 +385,9 @@ class RecoveryNode(Node):
             self._last_replan_reason = reason
         settings, setup_args = self.planner_settings()
         now = self._now_s()
-        switch_s = now + self._lead_s()
+        # On the running plan's step grid, where the node switches commands (floor(t / dt)).
+        dt = plan.setup.dt
+        switch_s = plan_start + math.ceil((now + self._lead_s() - plan_start) / dt - 1e-9) * dt
         with self._lock:
             self._last_replan_s = now
         warm = bool(self._values['warm_start'])
@@ -469,20 +473,24 @@ class RecoveryNode(Node):
                 self._replan_active = False
                 if plan is not None:
                     self._pending = (plan, start_s)
+                else:
+                    # Said before another replan can start; and no retry for one lead time.
+                    self._last_replan_reason = f'replan failed: {failure}'
+                    self._replan_retry_s = start_s
             else:
                 self._plan = plan
+                self._end_error_replanned = None
                 if plan is not None:
                     self._mission_end_s = start_s + plan.setup.horizon
         if plan is None:
             if kind == 'replan':
-                with self._lock:
-                    self._last_replan_reason = f'replan failed: {failure}'
                 self.get_logger().warn(f'replan failed, the running plan goes on: {failure}')
                 self._publish_status(force=True)
             else:
                 self._set_mode('failed', failure)
             return
-        self._library.add(plan.setup, plan.theta)
+        if kind == 'plan':      # a replan's theta is on a continued basis no lookup matches
+            self._library.add(plan.setup, plan.theta)
         late = self._now_s() - start_s
         self.get_logger().info(
             f'{kind} ready: selected rank {plan.selected_rank} of '
@@ -535,7 +543,8 @@ class RecoveryNode(Node):
         with self._lock:
             mission_end, last = self._mission_end_s, self._last_replan_s
             first_start = mission_end - (plan.setup.horizon if self._replans == 0 else math.nan)
-        if not now < mission_end:
+            retry, refined = self._replan_retry_s, self._end_error_replanned
+        if not now < mission_end or now < retry:
             return
         period = self._values['replan_period_s']
         since = now - (last if math.isfinite(last) else first_start)
@@ -552,10 +561,16 @@ class RecoveryNode(Node):
         # A plan that is predicted to miss the goal (the search ran out of time) is refined
         # while it flies; never in its last min_replan_horizon_s, so it does not extend the
         # mission.
+        # mission. Once per plan, and only while each refinement gains at least 10 %: a goal
+        # the search cannot get closer to does not keep a core busy for the whole mission.
         end_threshold = self._values['replan_end_error_m']
-        if (end_threshold > 0.0 and plan.predicted_final_error > end_threshold and
-                mission_end - now > self._values['min_replan_horizon_s']):
-            self._start_replan(f'plan ends {plan.predicted_final_error:.2f} m from the goal')
+        error = plan.predicted_final_error
+        if (end_threshold > 0.0 and error > end_threshold and
+                mission_end - (now + self._lead_s()) >= self._values['min_replan_horizon_s'] and
+                (refined is None or (refined[0] is not plan and error < 0.9 * refined[1]))):
+            with self._lock:
+                self._end_error_replanned = (plan, error)
+            self._start_replan(f'plan ends {error:.2f} m from the goal')
 
     def _distance_to_goal(self) -> float:
         with self._lock:

@@ -159,6 +159,8 @@ def differential_evolution(objective: Objective, bounds: np.ndarray,
     low, span = bounds[:, 0], bounds[:, 1] - bounds[:, 0]
     rng = np.random.default_rng(settings.seed)
     population = low + span * rng.random((islands, size, dimension))
+    if initial is not None and len(initial) == 0:
+        initial = None
     if initial is not None:
         initial = np.clip(np.atleast_2d(np.asarray(initial, dtype=float)), bounds[:, 0],
                           bounds[:, 1])

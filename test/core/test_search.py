@@ -134,6 +134,14 @@ def test_warm_start_candidates_enter_the_population() -> None:
     assert result.history[0] == pytest.approx(0.0)
 
 
+def test_an_empty_warm_start_is_a_cold_start() -> None:
+    bounds = np.array([[-1.0, 1.0]] * 3)
+    settings = SearchSettings(islands=2, max_generations=5, seed=7)
+    cold = differential_evolution(sphere, bounds, settings)
+    empty = differential_evolution(sphere, bounds, settings, initial=np.empty((0, 3)))
+    assert np.array_equal(cold.best_x, empty.best_x)
+
+
 @pytest.mark.parametrize('share', [0.0, 0.5, 1.0])
 def test_warm_share_of_each_island_starts_around_the_seeds(share: float) -> None:
     bounds = np.array([[-1.0, 1.0]] * 4)
