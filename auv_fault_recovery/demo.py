@@ -650,8 +650,12 @@ def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
                     record['failure'] = f'recovery_node failed: {status.get("reason")}'
                 break
             if detected is None and snap_sim > fault_time + DETECT_TIMEOUT_S:
-                record['failure'] = (f'the fault monitor did not report {names[thruster]} '
-                                     f'within {DETECT_TIMEOUT_S:g} s sim of the fault')
+                record['failure'] = (
+                    f'the fault monitor did not report {names[thruster]} within '
+                    f'{DETECT_TIMEOUT_S:g} s sim of the fault. A thruster the nominal '
+                    'controller hardly commands gives no evidence (the monitor guard): on the '
+                    'default straight course that is the sway thruster; a goal off the '
+                    'course needs it, e.g. --goal 4 2')
                 break
             if time.monotonic() > run_deadline:
                 record['failure'] = f'timeout after {timeout:.0f} s wall'
