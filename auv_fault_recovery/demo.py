@@ -59,6 +59,7 @@ import time
 import traceback
 from typing import Any
 
+from auv_fault_recovery.core.faults import describe_faults
 from auv_fault_recovery.ros_env import isolated_ros_env
 
 NODES = ('fault_monitor_node', 'recovery_node', 'mock_vehicle_node')
@@ -486,20 +487,6 @@ class Progress:
             self.stream.write('\n')
             self.stream.flush()
         self._width = 0
-
-
-def describe_faults(faults, names: tuple) -> str:
-    """Return e.g. 'surge_port dead' for the faulty thrusters of a FaultState."""
-    parts = []
-    for i in range(faults.thruster_count):
-        kind = faults.kind(i)
-        if kind == 'partial':
-            parts.append(f'{names[i]} partial {faults.efficiency[i]:.2f}')
-        elif kind == 'stuck':
-            parts.append(f'{names[i]} stuck {faults.stuck_values()[i]:.2f}')
-        elif kind != 'healthy':
-            parts.append(f'{names[i]} {kind}')
-    return ', '.join(parts) or 'none'
 
 
 def progress_text(sim: float, mission_start: float, status: dict | None, detected,

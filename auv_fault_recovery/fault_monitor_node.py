@@ -36,7 +36,7 @@ from auv_fault_recovery import conversions
 from auv_fault_recovery.core.fault_detection import CONFIG_RANGES
 from auv_fault_recovery.core.fault_detection import DetectorConfig
 from auv_fault_recovery.core.fault_detection import FaultDetector
-from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.faults import describe_faults
 from auv_fault_recovery.core.vehicle import default_vehicle_config_path
 from auv_fault_recovery.core.vehicle import load_vehicle_config
 from auv_fault_recovery.node_main import spin_node
@@ -59,22 +59,6 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOG_THROTTLE_S = 1.0
 DETECTOR_PARAMETERS = tuple(f.name for f in fields(DetectorConfig))
-
-
-def describe(faults: FaultState, names) -> str:
-    """Return a one-line account of a fault state, e.g. 'surge_port dead'."""
-    parts = []
-    for i, name in enumerate(names):
-        kind = faults.kind(i)
-        if kind == 'partial':
-            parts.append(f'{name} partial (efficiency {faults.efficiency[i]:.2f})')
-        elif kind == 'stuck':
-            parts.append(f'{name} stuck at {faults.stuck_command[i]:.2f}')
-        elif kind == 'inverted':
-            parts.append(f'{name} inverted (efficiency {faults.efficiency[i]:.2f})')
-        elif kind != 'healthy':
-            parts.append(f'{name} {kind}')
-    return ', '.join(parts) if parts else 'all thrusters healthy'
 
 
 class FaultMonitorNode(Node):
@@ -205,7 +189,7 @@ class FaultMonitorNode(Node):
         if changed:
             faults = self._detector.faults
             self.get_logger().warn(f'thruster faults at {now:.2f} s: '
-                                   f'{describe(faults, self._names)}')
+                                   f'{describe_faults(faults, self._names)}')
             self._publish_faults()
 
     # Output -------------------------------------------------------------------------------

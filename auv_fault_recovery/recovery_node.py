@@ -107,9 +107,10 @@ PARAMETERS: dict[str, tuple] = {
     'replan_period_s': (0.0, 'Replan from the odometry this often while executing; 0 = off '
                         '(the paper: one open-loop plan).', (0.0, 3600.0), False),
     'replan_deviation_m': (0.1, 'Replan when the vehicle is this far from the predicted path; '
-                           '0 = off (the paper). Half the 0.2 m success radius: with it the '
-                           'default demo reached the goal on 3 seeds of 3 (0.05 to 0.08 m), '
-                           'without it 1 of 2 at the 0.8 s deadline.', (0.0, 1000.0), False),
+                           '0 = off (the paper). Half the 0.2 m success radius: with it (and '
+                           'replan_end_error_m) the default demo reached the goal on 8 seeds '
+                           'of 8; runs that flew one open-loop plan, 1 of 3.', (0.0, 1000.0),
+                           False),
     'replan_end_error_m': (0.1, 'Replan when the running plan is predicted to end this far '
                            'from the goal, while more than min_replan_horizon_s is left (the '
                            'running plan seeds the search, so the replan refines it); 0 = off '
@@ -560,7 +561,6 @@ class RecoveryNode(Node):
                 return
         # A plan that is predicted to miss the goal (the search ran out of time) is refined
         # while it flies; never in its last min_replan_horizon_s, so it does not extend the
-        # mission.
         # mission. Once per plan, and only while each refinement gains at least 10 %: a goal
         # the search cannot get closer to does not keep a core busy for the whole mission.
         end_threshold = self._values['replan_end_error_m']

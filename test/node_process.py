@@ -25,6 +25,7 @@ from typing import Any
 from repo_paths import console_script
 
 STOP_TIMEOUT_S = 15.0
+SERVICE_TIMEOUT_S = 30.0    # wall: a node's parameter services to appear, and to answer
 
 
 def ros_value(value: Any) -> str:
@@ -78,3 +79,40 @@ class NodeProcess:
             raise
         finally:
             self._log.close()
+
+
+def _node_name(node: 'NodeProcess | str') -> str:
+    return node if isinstance(node, str) else node.name
+
+
+def set_parameters(probe, node: 'NodeProcess | str', atomically: bool = False,
+                   **values: Any) -> list:
+    """
+    Set parameters through a node's parameter services, as `ros2 param set`; return the results.
+
+    One by one in order (like successive `ros2 param set`), or all or none atomically (then one
+    result for all).
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, _node_name(node))
+    assert client.wait_for_services(timeout_sec=SERVICE_TIMEOUT_S)
+    parameters = [Parameter(k, value=v) for k, v in values.items()]
+    future = client.set_parameters_atomically(parameters) if atomically else \
+        client.set_parameters(parameters)
+    assert probe.wait_for(future.done, SERVICE_TIMEOUT_S), 'no answer from the parameter service'
+    result = future.result()
+    return [result.result] if atomically else list(result.results)
+
+
+def get_parameter(probe, node: 'NodeProcess | str', name: str) -> Any:
+    """Return a parameter's value through the node's parameter services."""
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, _node_name(node))
+    assert client.wait_for_services(timeout_sec=SERVICE_TIMEOUT_S)
+    future = client.get_parameters([name])
+    assert probe.wait_for(future.done, SERVICE_TIMEOUT_S), 'no answer from the parameter service'
+    return parameter_value_to_python(future.result().values[0])

@@ -36,7 +36,7 @@ from auv_fault_recovery.core.fault_detection import DetectorConfig
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.rollout import saturate, thruster_forces
 from auv_fault_recovery.core.vehicle import load_default_vehicle
-from node_process import namespace_for, NodeProcess
+from node_process import get_parameter, namespace_for, NodeProcess, set_parameters
 import numpy as np
 import pytest
 from repo_paths import REPO_ROOT
@@ -215,32 +215,6 @@ def latched_qos():
 
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def set_parameters(probe, node_name: str, atomically: bool = False, **values: Any) -> list:
-    """Set parameters through a node's parameter services; return the results."""
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
-
-    client = AsyncParameterClient(probe.node, node_name)
-    assert client.wait_for_services(timeout_sec=STARTUP_TIMEOUT_S)
-    parameters = [Parameter(k, value=v) for k, v in values.items()]
-    future = client.set_parameters_atomically(parameters) if atomically else \
-        client.set_parameters(parameters)
-    assert probe.wait_for(future.done, WAIT_S), 'no answer from the parameter service'
-    result = future.result()
-    return [result.result] if atomically else list(result.results)
-
-
-def get_parameter(probe, node_name: str, name: str) -> Any:
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-
-    client = AsyncParameterClient(probe.node, node_name)
-    assert client.wait_for_services(timeout_sec=STARTUP_TIMEOUT_S)
-    future = client.get_parameters([name])
-    assert probe.wait_for(future.done, WAIT_S), 'no answer from the parameter service'
-    return parameter_value_to_python(future.result().values[0])
 
 
 def diagnostics_inbox(probe):

@@ -32,7 +32,7 @@ from auv_fault_recovery.core import rollout
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.vehicle import load_default_vehicle
-from node_process import namespace_for, NodeProcess
+from node_process import get_parameter, namespace_for, NodeProcess, set_parameters
 import numpy as np
 import pytest
 from repo_paths import REPO_ROOT
@@ -156,38 +156,6 @@ def latest_stamp(inbox) -> int:
 def wait_for_sim_time(inbox, sim_ns: int, timeout: float = WAIT_S) -> bool:
     """Wait until an odometry message stamped at or after sim_ns has arrived."""
     return inbox.wait_for(lambda msgs: bool(msgs) and stamp_ns(msgs[-1]) >= sim_ns, timeout)
-
-
-def set_parameters(probe, node: NodeProcess, atomically: bool = False,
-                   **values: Any) -> list:
-    """
-    Set parameters through the node's parameter services; return the results.
-
-    One by one in order (like successive `ros2 param set`), or all or none atomically (then one
-    result for all).
-    """
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
-
-    client = AsyncParameterClient(probe.node, node.name)
-    assert client.wait_for_services(timeout_sec=STARTUP_TIMEOUT_S)
-    parameters = [Parameter(k, value=v) for k, v in values.items()]
-    future = client.set_parameters_atomically(parameters) if atomically else \
-        client.set_parameters(parameters)
-    assert probe.wait_for(future.done, WAIT_S), 'no answer from the parameter service'
-    result = future.result()
-    return [result.result] if atomically else list(result.results)
-
-
-def get_parameter(probe, node: NodeProcess, name: str) -> Any:
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-
-    client = AsyncParameterClient(probe.node, node.name)
-    assert client.wait_for_services(timeout_sec=STARTUP_TIMEOUT_S)
-    future = client.get_parameters([name])
-    assert probe.wait_for(future.done, WAIT_S), 'no answer from the parameter service'
-    return parameter_value_to_python(future.result().values[0])
 
 
 def replay(vehicle, start: np.ndarray, steps: int, current=None, setpoint=None) -> np.ndarray:

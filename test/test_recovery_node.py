@@ -207,7 +207,7 @@ def test_executor_stays_responsive_while_planning(probe) -> None:
 
     The bound is on the 99th percentile of the gaps between odometry callbacks at 100 Hz:
     this VM shows scheduler gaps of up to about 40 ms even in an idle process (a plain
-    time.sleep(0.005) loop), so the largest single gap is bounded only against blocking (a
+    loop of 5 ms sleeps), so the largest single gap is bounded only against blocking (a
     search holding the executor would stall it for the whole 4 s deadline).
     """
     context = rclpy.Context()

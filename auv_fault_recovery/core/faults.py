@@ -147,3 +147,19 @@ class FaultState:
         """Return a hashable summary, e.g. for a library of plans keyed by fault."""
         return tuple((self.kind(i), round(self.efficiency[i], 2))
                      for i in range(self.thruster_count))
+
+
+def describe_faults(faults: FaultState, names) -> str:
+    """Return a one-line account of a fault state, e.g. 'surge_port dead'."""
+    parts = []
+    for i, name in enumerate(names):
+        kind = faults.kind(i)
+        if kind == 'partial':
+            parts.append(f'{name} partial (efficiency {faults.efficiency[i]:.2f})')
+        elif kind == 'stuck':
+            parts.append(f'{name} stuck at {faults.stuck_command[i]:.2f}')
+        elif kind == 'inverted':
+            parts.append(f'{name} inverted (efficiency {faults.efficiency[i]:.2f})')
+        elif kind != 'healthy':
+            parts.append(f'{name} {kind}')
+    return ', '.join(parts) if parts else 'all thrusters healthy'

@@ -17,7 +17,7 @@
 import math
 
 from auv_fault_recovery.core import dynamics
-from auv_fault_recovery.core.faults import FAULT_KINDS, FaultState
+from auv_fault_recovery.core.faults import describe_faults, FAULT_KINDS, FaultState
 from auv_fault_recovery.core.rollout import initial_state, saturate, thruster_forces
 from auv_fault_recovery.core.vehicle import VehicleConfig
 import numpy as np
@@ -191,3 +191,11 @@ def test_partial_faults_compose_with_inversion(vehicle: VehicleConfig) -> None:
     rotors = np.full(N, 0.8)
     assert thruster_forces(vehicle, both, rotors)[1] == pytest.approx(
         -0.5 * vehicle.max_thrust[1] * 0.64)
+
+
+def test_describe_faults_names_each_fault_and_says_when_all_are_healthy() -> None:
+    names = ('a', 'b', 'c', 'd')
+    faults = FaultState.healthy(4).with_fault(0, kind='dead') \
+        .with_fault(1, kind='partial', value=0.5).with_fault(3, kind='stuck', value=0.25)
+    assert describe_faults(faults, names) == 'a dead, b partial (efficiency 0.50), d stuck at 0.25'
+    assert describe_faults(FaultState.healthy(4), names) == 'all thrusters healthy'
