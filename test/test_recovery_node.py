@@ -205,10 +205,11 @@ def test_executor_stays_responsive_while_planning(probe) -> None:
     """
     In-process node: odometry callbacks keep coming and parameters are answered.
 
-    The bound is on the 99th percentile of the gaps between odometry callbacks at 100 Hz:
-    this VM shows scheduler gaps of up to about 40 ms even in an idle process (a plain
-    loop of 5 ms sleeps), so the largest single gap is bounded only against blocking (a
-    search holding the executor would stall it for the whole 4 s deadline).
+    No gap between odometry callbacks (100 Hz) over 50 ms while the search runs (the issue's
+    bound; a search holding the executor would stall it for the whole 4 s deadline). Measured
+    on the CI machine kind (2 cores): largest gap 13 to 17 ms over four runs, against 10 ms for
+    a plain loop of 5 ms sleeps in an idle process. An earlier VM of the same kind had 40 ms of
+    idle scheduler gaps: if this fails, measure that first.
     """
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -247,8 +248,7 @@ def test_executor_stays_responsive_while_planning(probe) -> None:
         assert states(status)[-1] == 'planning'
         during = np.diff([t for t in arrivals if t >= planning_from])
         assert len(during) > 100
-        assert np.percentile(during, 99) < 0.05
-        assert np.max(during) < 0.25
+        assert np.max(during) < 0.05, f'largest odometry callback gap {np.max(during):.3f} s'
     finally:
         executor.shutdown()
         node.destroy_node()
