@@ -419,7 +419,8 @@ def test_dead_thruster_injected_in_the_mock_vehicle_is_reported(start, probe) ->
         f'no fault reported:\n{monitor.log()}\n{vehicle.log()}'
     reported_at, faults = next((t, f) for t, f in reports if not f.is_healthy)
     assert faults == FaultState.with_dead(N, [0]), faults
-    assert fault_time < reported_at <= fault_time + LATENCY_TARGET_S, \
-        f'reported at {reported_at:.2f} s for a fault at {fault_time:.2f} s'
+    assert fault_time < reported_at <= fault_time + LATENCY_TARGET_S, (
+        f'reported at {reported_at:.2f} s for a fault at {fault_time:.2f} s\n'
+        f'{monitor.log()[-4000:]}\n{vehicle.log()[-4000:]}')
     assert monitor.stop() == 0
     assert vehicle.stop() == 0
