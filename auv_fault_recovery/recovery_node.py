@@ -42,8 +42,8 @@ from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
     RecoveryPlan
-from auv_fault_recovery.core.receding_horizon import PlanLibrary, predict_under_plan, \
-    remaining_horizon, shifted_warm_start
+from auv_fault_recovery.core.receding_horizon import continued_setup, PlanLibrary, \
+    predict_under_plan, remaining_horizon, shifted_warm_start
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS
 from auv_fault_recovery.core.rollout import batched_rollout, hold_commands, RolloutSetup, \
     simulate_step
@@ -403,18 +403,12 @@ class RecoveryNode(Node):
             horizon = remaining_horizon(mission_end - plan_start, switch_s - plan_start,
                                         setup_args['dt'], self._values['min_replan_horizon_s'])
             # The new plan continues the running plan's policy time on its basis, so the
-            # running plan, shifted, is exactly one of the starting candidates.
-            setup = RolloutSetup(self._vehicle, old.faults, tuple(start), tuple(goal[:2]),
-                                 **{**setup_args, 'horizon': horizon},
-                                 basis_horizon=old.basis.horizon,
-                                 basis_offset=old.basis_offset + (switch_s - plan_start))
-            initial = None
-            if warm:
-                seeds = [self._library.lookup(setup)]
-                if old.driven == setup.driven:
-                    seeds.insert(0, shifted_warm_start(old, plan.theta, switch_s - plan_start,
-                                                       setup)[None])
-                initial = np.concatenate(seeds)
+            # running plan, shifted, is exactly one of the starting candidates. (The library
+            # holds first plans only: nothing in it is on a continued basis.)
+            shift = switch_s - plan_start
+            setup = continued_setup(old, shift, start=tuple(start), target=tuple(goal[:2]),
+                                    **{**setup_args, 'horizon': horizon})
+            initial = shifted_warm_start(old, plan.theta, shift, setup)[None] if warm else None
             return setup, initial
 
         self.get_logger().info(f'replanning ({reason}): the new plan takes over at t = '

@@ -37,8 +37,8 @@ import time
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
-from auv_fault_recovery.core.receding_horizon import plan_commands, predict_under_plan, \
-    remaining_horizon, shifted_warm_start
+from auv_fault_recovery.core.receding_horizon import continued_setup, plan_commands, \
+    predict_under_plan, remaining_horizon, shifted_warm_start
 from auv_fault_recovery.core.rollout import batched_rollout, initial_state, RolloutSetup, \
     simulate_step
 from auv_fault_recovery.core.search import SearchSettings
@@ -85,9 +85,8 @@ def fly(options, vehicle, truth, faults, replan: bool, seed: int, plan_cache: di
             switch = t + options.lead
             predicted = predict_under_plan(setup, theta, state, t - start, options.lead)
             horizon = remaining_horizon(first_end, switch, dt, options.min_horizon)
-            new_setup = RolloutSetup(vehicle, known_faults, tuple(predicted), TARGET,
-                                     horizon=horizon, basis_horizon=setup.basis.horizon,
-                                     basis_offset=setup.basis_offset + switch - start)
+            new_setup = continued_setup(setup, switch - start, faults=known_faults,
+                                        start=tuple(predicted), horizon=horizon)
             warm = None
             if known_faults == setup.faults:
                 warm = shifted_warm_start(setup, theta, switch - start, new_setup)[None]
@@ -141,8 +140,7 @@ def warm_start_ratio(options, vehicle) -> float:
         later = simulate_step(truth, faults, later, command, 0.1,
                               current_ned=np.array([0.0, options.current, 0.0]))
     later[dynamics.STATE_ROTOR_OFFSET:] = 0.0   # as the node does: rotor speeds unmeasured
-    setup = RolloutSetup(vehicle, faults, tuple(later), TARGET, horizon=55.0,
-                         basis_horizon=first.setup.basis.horizon, basis_offset=5.0)
+    setup = continued_setup(first.setup, 5.0, start=tuple(later), horizon=55.0)
     warm = shifted_warm_start(first.setup, first.theta, 5.0, setup)[None]
     as_is = batched_rollout(setup, warm).final_state[0, :2]
     print(f'warm start: the running plan from the true state at 5 s would end '
