@@ -26,6 +26,8 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- CasADi with IPOPT for the NMPC peer (core/mpc.py); no Debian package, pip only -->
+  <exec_depend>python3-casadi-pip</exec_depend>
   <!-- Only for ros2 launch; the pip/venv path has no launch wheels. -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
