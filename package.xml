@@ -28,6 +28,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- CasADi with IPOPT for the NMPC peer (core/mpc.py); no Debian package, pip only -->
   <exec_depend>python3-casadi-pip</exec_depend>
+  <!-- Dask for recovery_campaign (auv_fault_recovery/campaign); rosdistro has no python3-dask
+       or python3-distributed key, so these are the pip keys (to add to a rosdep source) -->
+  <exec_depend>python3-dask-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
   <!-- Only for ros2 launch; the pip/venv path has no launch wheels. -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
