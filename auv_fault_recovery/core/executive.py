@@ -1,0 +1,597 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The recovery's lifecycle as a ROS-free state machine, driven by timed events.
+
+Inputs are events with the time they happen on the node clock: a fault set, odometry, a goal,
+new parameter values, a plan computed (or failed), and tick(now). Outputs are the thruster
+command of each tick, the status, the plans that take over (to publish), log lines, and
+requests to compute a plan. The computation itself is injected: the executive hands out a
+PlanRequest whose run() does the whole recovery computation from immutable snapshots, so the
+recovery node runs it in a worker thread while a simulated flight or a test runs it in line.
+The executive keeps no thread and no lock of its own: its caller serialises the calls.
+
+Modes: idle (all healthy: no setpoints), waiting (a fault, but no odometry or goal yet),
+planning (holding: zero horizontal thrust and the depth hold, while the first plan is
+computed), executing, done (the plan's horizon is over: zeros), failed (the fault set leaves
+the vehicle unsteerable, or the computation raised: zeros, with the reason).
+
+Lifecycle, as recovery_node.py documented it before the executive took it over:
+- A new fault set plans from scratch: the plan starts at t0 = now + lead, from the state the
+  planning model predicts for t0 under the hold; lead = deadline_s + start_margin_s of wall
+  time, times the node clock's rate (sim time may run faster than the wall).
+- While a plan runs, three triggers replan from the odometry (the running plan keeps flying
+  until the new one takes over on the running plan's step grid, from the state predicted
+  under the running plan: bumpless): a period, the vehicle off the predicted path, the plan
+  predicted to end off the goal (once per plan, and only while it gains 10 %). A failed replan
+  leaves the running plan on and backs off for one lead time.
+- A refined estimate of a thruster that is already faulty (efficiency or stuck command moving,
+  partial becoming stuck) does not restart the recovery: the running plan is predicted under
+  the new estimate, and only if that moves its final position by more than the deviation
+  threshold is it replanned, warm, without a new hold. A thruster that newly fails starts a
+  fresh plan (with a hold), since the running plan's thrusters are no longer what it assumed.
+- A plan that arrives for a cancelled job is dropped; one that arrives after its start time
+  starts at once (it is late, the log says by how much).
+"""
+
+import dataclasses
+from dataclasses import dataclass, field
+import math
+import threading
+from typing import Any, Callable
+
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
+    RecoveryPlan
+from auv_fault_recovery.core.receding_horizon import continued_setup, PlanLibrary, \
+    predict_under_plan, remaining_horizon, shifted_warm_start
+from auv_fault_recovery.core.recovery_parameters import default_values
+from auv_fault_recovery.core.rollout import batched_rollout, hold_commands, RolloutSetup, \
+    simulate_step
+from auv_fault_recovery.core.search import SearchProgress, SearchSettings
+from auv_fault_recovery.core.vehicle import VehicleConfig
+import numpy as np
+
+MODES = ('idle', 'waiting', 'planning', 'executing', 'done', 'failed')
+
+Planner = Callable[..., RecoveryPlan]
+"""plan(setup, settings, cancel=, progress=, initial=) -> plan; planner.plan_recovery's form."""
+
+
+@dataclass(frozen=True)
+class ExecutiveSettings:
+    """The recovery's settings, from one full, checked set of parameter values."""
+
+    planner: PlannerSettings
+    setup_args: tuple            # (name, value) pairs for RolloutSetup
+    deadline_s: float
+    start_margin_s: float
+    replan_period_s: float
+    replan_deviation_m: float
+    replan_end_error_m: float
+    min_replan_horizon_s: float
+    warm_start: bool
+    strategy: str
+
+    @classmethod
+    def from_values(cls, values: dict | None = None) -> 'ExecutiveSettings':
+        """Return the settings of a parameter set (recovery_parameters.PARAMETERS names)."""
+        v = {**default_values(), **(values or {})}
+        search = SearchSettings(
+            population_factor=v['population_factor'], islands=v['n_top'],
+            mutation=(v['mutation_min'], v['mutation_max']), crossover=v['crossover'],
+            max_generations=v['max_generations'], deadline_s=v['deadline_s'], seed=v['seed'])
+        planner = PlannerSettings(
+            search=search, top_n=v['n_top'], min_separation_m=v['min_separation_m'],
+            noise_runs=v['noise_runs'], noise_std=v['noise_std'], noise_seed=v['seed'],
+            alpha=v['alpha'], covariance_metric=v['covariance_metric'], near_m=v['near_m'],
+            threads=v['threads'])
+        setup_args = (('horizon', v['horizon_s']), ('dt', v['dt_s']),
+                      ('velocity_weight', v['velocity_weight']),
+                      ('tolerance', v['tolerance_m']), ('basis_order', v['fourier_order']))
+        return cls(planner=planner, setup_args=setup_args, deadline_s=v['deadline_s'],
+                   start_margin_s=v['start_margin_s'], replan_period_s=v['replan_period_s'],
+                   replan_deviation_m=v['replan_deviation_m'],
+                   replan_end_error_m=v['replan_end_error_m'],
+                   min_replan_horizon_s=v['min_replan_horizon_s'],
+                   warm_start=bool(v['warm_start']), strategy=v['strategy'])
+
+    @property
+    def dt(self) -> float:
+        """Return the planning step, s."""
+        return dict(self.setup_args)['dt']
+
+
+@dataclass(frozen=True)
+class ActivePlan:
+    """A plan that flies (or will) from start_s on the node clock."""
+
+    plan: RecoveryPlan
+    start_s: float
+    kind: str                 # 'plan', 'replan' or 'update': how it came to be
+
+    @property
+    def end_s(self) -> float:
+        """Return when its horizon ends, node clock."""
+        return self.start_s + self.plan.setup.horizon
+
+    def driven_command(self, now: float) -> np.ndarray | None:
+        """
+        Return the commands of the driven thrusters at `now`, or None outside the horizon.
+
+        The command of the plan's step k, held over [t_k, t_k + dt) as the planning model
+        holds it: sampling the continuous policy at the timer's phase instead would shift
+        every step by up to one control period.
+        """
+        setup = self.plan.setup
+        t = now - self.start_s
+        if not 0.0 <= t < setup.horizon:
+            return None
+        k = min(setup.steps - 1, int(math.floor(t / setup.dt + 1e-9)))
+        return self.plan.driven_commands(k * setup.dt)
+
+    def predicted_position(self, now: float) -> np.ndarray:
+        """Return the (x, y) the plan predicts for `now` (its end point after the horizon)."""
+        states = self.plan.predicted_states
+        k = int(round((now - self.start_s) / self.plan.setup.dt))
+        return states[min(len(states) - 1, max(0, k)), :2]
+
+
+@dataclass
+class PlanRequest:
+    """A recovery computation to run, in a worker thread or in line; see run()."""
+
+    job: int
+    kind: str                 # 'plan', 'replan' or 'update'
+    start_s: float            # node clock time the plan takes over
+    reason: str
+    cancel: threading.Event
+    compute: Callable[[threading.Event, Any], RecoveryPlan] = field(repr=False)
+
+    def run(self, progress: Callable[[SearchProgress], None] | None = None) -> RecoveryPlan:
+        """Compute the plan (seconds of CPU); raises what the planner raises."""
+        return self.compute(self.cancel, progress)
+
+
+def same_failed_thrusters(old: FaultState, new: FaultState) -> bool:
+    """Return True when the same thrusters are faulty in both (kinds or values may differ)."""
+    return (old.thruster_count == new.thruster_count and not old.is_healthy and
+            all((old.kind(i) == 'healthy') == (new.kind(i) == 'healthy')
+                for i in range(old.thruster_count)))
+
+
+def select_top1(plan: RecoveryPlan) -> RecoveryPlan:
+    """Return the plan with the noiselessly best candidate (rank 1) flown instead."""
+    if plan.selected_rank == 1:
+        return plan
+    recorded = batched_rollout(plan.setup, plan.candidate_thetas[:1], record=True)
+    table = dataclasses.replace(plan.table, selected=0)
+    return dataclasses.replace(plan, theta=plan.candidate_thetas[0].copy(),
+                               setpoints=recorded.commands[0],
+                               predicted_states=recorded.states[0], table=table)
+
+
+class RecoveryExecutive:
+    """The recovery lifecycle; see the module docstring. Not thread-safe: serialise calls."""
+
+    def __init__(self, vehicle: VehicleConfig, settings: ExecutiveSettings | None = None,
+                 planner: Planner = plan_recovery, library_size: int = 50) -> None:
+        self.vehicle = vehicle
+        self.settings = settings or ExecutiveSettings.from_values()
+        self.planner = planner
+        self.clock_rate = 1.0          # node-clock seconds per wall second (the node sets it)
+        self._n = vehicle.thruster_count
+        self._library = PlanLibrary(capacity=library_size)
+        self._odometry: tuple | None = None        # (stamp_s, state vector)
+        self._goal: np.ndarray | None = None
+        self._faults = FaultState.healthy(self._n)
+        self.mode = 'idle'
+        self.reason = ''
+        self._job = 0
+        self._cancel: threading.Event | None = None
+        self._active: ActivePlan | None = None
+        self._pending: ActivePlan | None = None    # a finished replan, until it takes over
+        self._replan_active = False
+        self._replans = 0
+        self._last_replan_s = math.nan
+        self._last_replan_reason = ''
+        self._replan_retry_s = -math.inf
+        self._end_error_replanned: tuple | None = None    # (plan, its predicted final error)
+        self._fault_update_checked: FaultState | None = None
+        self._mission_end_s = math.nan
+        self._first_start_s = math.nan
+        self._hold_depth = math.nan
+        self._progress: dict = {}
+        self._requests: list = []
+        self._outbox: list = []
+
+    # Outputs for the caller -------------------------------------------------------------
+    def take_requests(self) -> list:
+        """Return and forget the plan requests made since the last call."""
+        requests, self._requests = self._requests, []
+        return requests
+
+    def take_events(self) -> list:
+        """
+        Return and forget what happened since the last call, oldest first.
+
+        Each is a tuple: ('log', level, text) with level info, warn or error;
+        ('status',) when the mode or reason changed; ('plan', ActivePlan) when a plan is
+        adopted (the first plan when it is ready, a replan when it takes over).
+        """
+        events, self._outbox = self._outbox, []
+        return events
+
+    @property
+    def active(self) -> ActivePlan | None:
+        """Return the plan flying now (or about to), if any."""
+        return self._active
+
+    @property
+    def faults(self) -> FaultState:
+        """Return the fault set the executive acts on."""
+        return self._faults
+
+    def lead_s(self) -> float:
+        """Return node-clock seconds from now until a plan requested now takes over."""
+        return (self.settings.deadline_s + self.settings.start_margin_s) * self.clock_rate
+
+    def busy(self) -> bool:
+        """Return True while a replan is computed or waits to take over."""
+        return self._replan_active or self._pending is not None
+
+    # Input events -----------------------------------------------------------------------
+    def on_settings(self, settings: ExecutiveSettings) -> None:
+        """Take new settings; a computation already running keeps the ones it started with."""
+        self.settings = settings
+
+    def on_odometry(self, now: float, state: np.ndarray) -> None:
+        """Take a measured state (rotor entries unknown: zero) at node time `now`."""
+        first = self._odometry is None
+        self._odometry = (now, np.array(state, dtype=float))
+        if first and self.mode == 'waiting':
+            self._start_planning(now)
+
+    def on_goal(self, now: float, goal: np.ndarray) -> None:
+        """Take the goal (x, y, z) NED."""
+        self._goal = np.array(goal, dtype=float)
+        self._log('info', f'goal ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}) m NED')
+        if self.mode == 'waiting':
+            self._start_planning(now)
+
+    def on_faults(self, now: float, faults: FaultState) -> None:
+        """Take the isolated fault set."""
+        if faults == self._faults:
+            return
+        old, self._faults = self._faults, faults
+        kinds = {self.vehicle.thruster_names[i]: faults.kind(i) for i in range(self._n)
+                 if faults.kind(i) != 'healthy'}
+        self._log('warn', f'fault set changed: {kinds or "all healthy"}')
+        if faults.is_healthy:
+            self._cancel_job()
+            self._set_mode('idle', 'all thrusters healthy')
+            return
+        if same_failed_thrusters(old, faults) and self.mode in ('planning', 'executing'):
+            # A refinement of what is already known: no new hold. The running plan (or the
+            # first plan, once it is ready) is checked against the new estimate in tick().
+            self._log('info', 'fault estimate refined: the running recovery goes on and is '
+                      'checked against it')
+            return
+        self._start_planning(now)
+
+    def on_progress(self, job: int, report: SearchProgress) -> None:
+        """Take a progress report of the search of `job`."""
+        if job == self._job:
+            self._progress = {'generation': report.generation, 'best_cost': report.best_cost,
+                              'evaluations': report.evaluations,
+                              'elapsed_s': report.elapsed_s}
+
+    def on_plan_result(self, now: float, request: PlanRequest, plan: RecoveryPlan | None,
+                       failure: str = '') -> None:
+        """Take the outcome of a request: a plan, or None with the failure's reason."""
+        if request.job != self._job or request.cancel.is_set():
+            return      # superseded by a newer fault set; that job reports
+        kind = request.kind
+        if kind in ('replan', 'update'):
+            self._replan_active = False
+            if plan is None:
+                if failure.startswith('infeasible'):
+                    self._cancel_job()
+                    self._set_mode('failed', failure)
+                    return
+                self._last_replan_reason = f'replan failed: {failure}'
+                self._replan_retry_s = request.start_s
+                self._log('warn', f'replan failed, the running plan goes on: {failure}')
+                self._outbox.append(('status',))
+                return
+            self._pending = ActivePlan(plan, request.start_s, kind)
+        else:
+            if plan is None:
+                self._set_mode('failed', failure)
+                return
+            self._active = ActivePlan(plan, request.start_s, kind)
+            self._end_error_replanned = None
+            self._mission_end_s = request.start_s + plan.setup.horizon
+            self._library.add(plan.setup, plan.theta)
+        late = now - request.start_s
+        self._log('info', f'{kind} ready: selected rank {plan.selected_rank} of '
+                  f'{len(plan.table.candidates)}, {plan.generations} generations '
+                  f'({plan.stop_reason}), {plan.timings["total_s"]:.2f} s, predicted final '
+                  f'error {plan.predicted_final_error:.3f} m' +
+                  (f'; {late:.2f} s late on the predicted start' if late > 0 else ''))
+        if kind == 'plan':
+            self._outbox.append(('plan', self._active))
+            self._set_mode('executing', f'plan starts at t = {request.start_s:.2f} s')
+
+    def tick(self, now: float) -> np.ndarray | None:
+        """Return the thruster command for `now`, or None when nothing is to be commanded."""
+        if self._pending is not None and now >= self._pending.start_s:
+            self._active, self._pending = self._pending, None
+            self._replans += 1
+            self._outbox.append(('plan', self._active))
+        if self.mode == 'idle':
+            return None
+        command = np.zeros(self._n)
+        odometry = self._odometry
+        if self.mode in ('planning', 'executing') and odometry is not None:
+            command = hold_commands(self.vehicle, self._faults, odometry[1], self._hold_depth)
+        active = self._active
+        if self.mode == 'executing' and active is not None:
+            driven = active.driven_command(now)
+            if driven is None and now - active.start_s >= active.plan.setup.horizon and \
+                    not self.busy():
+                self._set_mode('done', f'plan finished; distance to goal '
+                               f'{self.distance_to_goal():.3f} m')
+                return np.zeros(self._n)
+            if driven is not None:
+                command[list(active.plan.setup.driven)] = driven
+                if not self.busy():
+                    self._check_replan(now, active)
+        return command
+
+    # Status -----------------------------------------------------------------------------
+    def distance_to_goal(self) -> float:
+        """Return the horizontal distance of the last odometry to the goal, m (NaN unknown)."""
+        if self._odometry is None or self._goal is None:
+            return math.nan
+        return float(np.linalg.norm(self._odometry[1][:2] - self._goal[:2]))
+
+    def status(self, now: float) -> dict:
+        """Return the status as a JSON-friendly dict."""
+        payload = {'state': self.mode, 'reason': self.reason,
+                   'faults': [self._faults.kind(i) for i in range(self._n)],
+                   'plan_start_s': self._first_start_s, 'replans': self._replans,
+                   'replanning': self.busy(), 'last_replan_reason': self._last_replan_reason,
+                   **self._progress, 'time_s': now,
+                   'distance_to_goal_m': self.distance_to_goal()}
+        if self._active is not None:
+            payload['selected_rank'] = self._active.plan.selected_rank
+            payload['plan_time_s'] = now - self._first_start_s
+            payload['strategy'] = self.settings.strategy
+        return payload
+
+    # Planning ---------------------------------------------------------------------------
+    def _log(self, level: str, text: str) -> None:
+        self._outbox.append(('log', level, text))
+
+    def _set_mode(self, mode: str, reason: str) -> None:
+        changed = mode != self.mode or reason != self.reason
+        self.mode, self.reason = mode, reason
+        if mode != 'planning' and not self._replan_active:
+            self._progress = {}
+        if changed:
+            self._log('error' if mode == 'failed' else 'info', f'status {mode}: {reason}')
+            self._outbox.append(('status',))
+
+    def _cancel_job(self) -> None:
+        self._job += 1
+        if self._cancel is not None:
+            self._cancel.set()
+        self._cancel = None
+        self._active = None
+        self._pending = None
+        self._replan_active = False
+        self._fault_update_checked = None
+
+    def _setup_args(self) -> dict:
+        return dict(self.settings.setup_args)
+
+    def _plan_with(self, settings: ExecutiveSettings) -> Callable:
+        """Return the planner call for a strategy setting (a snapshot for the worker)."""
+        planner, strategy = self.planner, settings.strategy
+
+        def plan(setup, cancel, progress, initial):
+            result = planner(setup, settings.planner, cancel=cancel, progress=progress,
+                             initial=initial)
+            return select_top1(result) if strategy == 'top1' else result
+        return plan
+
+    def _request(self, now: float, kind: str, start_s: float, reason: str,
+                 prepare: Callable[[], tuple]) -> None:
+        plan = self._plan_with(self.settings)
+
+        def compute(cancel: threading.Event, progress) -> RecoveryPlan:
+            setup, initial = prepare()
+            return plan(setup, cancel, progress, initial)
+
+        self._requests.append(PlanRequest(self._job, kind, start_s, reason, self._cancel,
+                                          compute))
+
+    def _start_planning(self, now: float) -> None:
+        """Plan from scratch for a new fault set; hold meanwhile."""
+        self._cancel_job()
+        self._cancel = threading.Event()
+        faults = self._faults
+        if self._odometry is None or self._goal is None:
+            missing = 'odometry' if self._odometry is None else 'goal'
+            self._set_mode('waiting', f'fault set {faults.signature()}: waiting for {missing}')
+            return
+        stamp, state = self._odometry
+        goal = self._goal
+        start_s = now + self.lead_s()
+        self._hold_depth = float(state[2])
+        self._first_start_s = start_s
+        self._replans = 0
+        self._mission_end_s = math.nan
+        setup_args = self._setup_args()
+        vehicle, library, warm = self.vehicle, self._library, self.settings.warm_start
+
+        def prepare() -> tuple:
+            start = predict_hold(vehicle, faults, state, start_s - stamp, setup_args['dt'])
+            # The plan holds the depth measured at the fault, as the depth hold does.
+            start[2] = state[2]
+            setup = RolloutSetup(vehicle, faults, tuple(start), tuple(goal[:2]), **setup_args)
+            initial = library.lookup(setup) if warm else None
+            return setup, initial if initial is not None and len(initial) else None
+
+        self._set_mode('planning', f'fault set {faults.signature()}')
+        self._request(now, 'plan', start_s, 'new fault set', prepare)
+
+    def _start_replan(self, now: float, reason: str, kind: str = 'replan') -> None:
+        """Plan again from the odometry while the running plan keeps flying (bumpless)."""
+        active, (stamp, state) = self._active, self._odometry
+        plan, plan_start = active.plan, active.start_s
+        self._replan_active = True
+        self._last_replan_reason = reason
+        self._last_replan_s = now
+        # On the running plan's step grid, where the commands switch (floor(t / dt)).
+        dt = plan.setup.dt
+        switch_s = plan_start + math.ceil((now + self.lead_s() - plan_start) / dt - 1e-9) * dt
+        goal, mission_end, faults = self._goal, self._mission_end_s, self._faults
+        setup_args, warm = self._setup_args(), self.settings.warm_start
+        min_horizon = self.settings.min_replan_horizon_s
+
+        def prepare() -> tuple:
+            old = plan.setup
+            measured = np.array(state)
+            measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
+            flown = old
+            if faults != old.faults:      # the running plan, flown on the new estimate
+                try:
+                    flown = old.with_changes(faults=faults, driven=old.driven)
+                except ValueError:
+                    flown = old           # a driven thruster is no longer controllable
+            start = predict_under_plan(flown, plan.theta, measured, stamp - plan_start,
+                                       switch_s - stamp)
+            start[2] = old.start[2]
+            horizon = remaining_horizon(mission_end - plan_start, switch_s - plan_start,
+                                        setup_args['dt'], min_horizon)
+            # The new plan continues the running plan's policy time on its basis, so the
+            # running plan, shifted, is exactly one of the starting candidates.
+            shift = switch_s - plan_start
+            changes = {**setup_args, 'horizon': horizon}
+            if faults != old.faults:
+                changes['faults'] = faults
+            setup = continued_setup(old, shift, start=tuple(start), target=tuple(goal[:2]),
+                                    **changes)
+            initial = shifted_warm_start(old, plan.theta, shift, setup)[None] if warm else None
+            return setup, initial
+
+        self._log('info', f'replanning ({reason}): the new plan takes over at t = '
+                  f'{switch_s:.2f} s')
+        self._outbox.append(('status',))
+        self._request(now, kind, switch_s, reason, prepare)
+
+    def _check_replan(self, now: float, active: ActivePlan) -> None:
+        """Start a replan: a refined fault, the period, the path, the plan off the goal."""
+        settings = self.settings
+        if not now < self._mission_end_s or now < self._replan_retry_s:
+            return
+        if active.plan.setup.faults != self._faults and \
+                self._fault_update_checked != self._faults:
+            self._fault_update_checked = self._faults
+            moved = self._fault_update_effect(now, active)
+            threshold = settings.replan_deviation_m or settings.replan_end_error_m
+            if moved > threshold:
+                self._start_replan(now, f'fault estimate moves the end by {moved:.2f} m',
+                                   kind='update')
+                return
+            self._log('info', f'fault estimate moves the end by {moved:.3f} m: no replan')
+        period = settings.replan_period_s
+        first_start = self._mission_end_s - (active.plan.setup.horizon
+                                             if self._replans == 0 else math.nan)
+        last = self._last_replan_s
+        since = now - (last if math.isfinite(last) else first_start)
+        if period > 0.0 and since >= period:
+            self._start_replan(now, 'period')
+            return
+        threshold = settings.replan_deviation_m
+        if threshold > 0.0 and self._odometry is not None:
+            deviation = float(np.linalg.norm(self._odometry[1][:2] -
+                                             active.predicted_position(now)))
+            if deviation > threshold:
+                self._start_replan(now, f'deviation {deviation:.2f} m')
+                return
+        # A plan predicted to miss the goal (the search ran out of time) is refined while it
+        # flies; never in its last min_replan_horizon_s, so it does not extend the mission.
+        # Once per plan, and only while each refinement gains at least 10 %: a goal the search
+        # cannot get closer to does not keep a core busy for the whole mission.
+        end_threshold = settings.replan_end_error_m
+        error = active.plan.predicted_final_error
+        refined = self._end_error_replanned
+        if (end_threshold > 0.0 and error > end_threshold and
+                self._mission_end_s - (now + self.lead_s()) >= settings.min_replan_horizon_s
+                and (refined is None or (refined[0] is not active.plan and
+                                         error < 0.9 * refined[1]))):
+            self._end_error_replanned = (active.plan, error)
+            self._start_replan(now, f'plan ends {error:.2f} m from the goal')
+
+    def _fault_update_effect(self, now: float, active: ActivePlan) -> float:
+        """Return how far the new fault estimate moves the running plan's end point, m."""
+        if self._odometry is None:
+            return math.inf
+        stamp, state = self._odometry
+        plan = active.plan
+        measured = np.array(state)
+        measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
+        left = active.end_s - stamp
+        if left <= 0.0:
+            return 0.0
+        ends = []
+        for faults in (plan.setup.faults, self._faults):
+            try:
+                setup = plan.setup.with_changes(faults=faults, driven=plan.setup.driven)
+            except ValueError:
+                return math.inf        # a driven thruster is no longer controllable
+            ends.append(predict_under_plan(setup, plan.theta, measured,
+                                           stamp - active.start_s, left)[:2])
+        return float(np.linalg.norm(ends[1] - ends[0]))
+
+
+def predict_hold(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
+                 duration_s: float, dt: float) -> np.ndarray:
+    """Return the state after `duration_s` of the safe hold, by the planning model."""
+    z_ref = float(state[2])
+    state = np.array(state, dtype=float)
+    for _ in range(max(0, int(round(duration_s / dt)))):
+        state = simulate_step(vehicle, faults, state,
+                              hold_commands(vehicle, faults, state, z_ref), dt)
+    return state
+
+
+def run_request(executive: RecoveryExecutive, request: PlanRequest, now: float,
+                progress: Callable[[SearchProgress], None] | None = None) -> tuple:
+    """
+    Run a request in line; return (plan or None, failure) as the node's worker reports them.
+
+    RecoveryInfeasible becomes 'infeasible: ...'; any other exception 'planning error: ...'.
+    """
+    try:
+        return request.run(progress), ''
+    except RecoveryInfeasible as error:
+        return None, f'infeasible: {error}'
+    except Exception as error:  # noqa: B902 - the caller must outlive any planning failure
+        return None, f'planning error: {type(error).__name__}: {error}'
