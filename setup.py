@@ -44,6 +44,7 @@ setup(
             'recovery_node = auv_fault_recovery.recovery_node:main',
             'mock_vehicle_node = auv_fault_recovery.mock_vehicle_node:main',
             'recovery_demo = auv_fault_recovery.demo:main',
+            'recovery_campaign = auv_fault_recovery.campaign.cli:main',
         ],
     },
 )

@@ -1,0 +1,357 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The campaign YAML and its expansion into scenarios (one method, one seed each).
+
+A campaign is the product of its grid: fault (type and value) x thruster x start x goal x
+condition x variant (recovery-parameter overrides) x seed x method, in that nesting order, so
+`--limit N` takes whole groups of methods of the first faults. Keys of the YAML:
+
+  flight: module:function            the flight function (fly_method's signature)
+  methods: all | [none, recovery]    `all` = the flight module's METHODS
+  faults: [{type: dead}, {type: partial, value: 0.5}, ...]
+  thrusters: [surge_port, 4]         names or indices of the vehicle's thrusters
+  starts: [cruising, rest]
+  goals: [[3.0, 0.0], [0.0, 3.0]]    (x, y) m NED; the vehicle starts at (0, 0, 5) heading north
+  conditions: {nominal: {}, mismatch: {damping_scale: 0.8, thrust_scale: 0.8,
+               current_ned: [0.0, 0.05, 0.0]}}    (also command_noise_std per condition)
+  variants: {default: {}, alpha_0.25: {alpha: 0.25}}    recovery-node parameter overrides
+  seeds: 3 | [0, 4, 7]               a count (0 .. n - 1) or a list
+  scenario: {duration_s: 60.0, ...}  further FlightScenario fields common to every scenario
+
+A scenario's id is readable and ends in a hash of everything that defines it (flight, method,
+every FlightScenario field, the overrides), so a resumed campaign never mixes in rows flown
+under another definition.
+"""
+
+from dataclasses import dataclass
+import hashlib
+import itertools
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
+STARTS = ('rest', 'cruising')
+CONFIG_KEYS = {'flight', 'methods', 'faults', 'thrusters', 'starts', 'goals', 'conditions',
+               'variants', 'seeds', 'scenario', 'description'}
+CONDITION_KEYS = {'damping_scale', 'thrust_scale', 'current_ned', 'command_noise_std'}
+# FlightScenario fields a campaign may set for every scenario (the grid sets the others).
+COMMON_SCENARIO_KEYS = {'command_noise_std', 'detection_latency_s', 'duration_s'}
+DEFAULT_FLIGHT = 'auv_fault_recovery.core.closed_loop:fly_method'
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault of the grid: its type and value (efficiency or stuck command)."""
+
+    kind: str
+    value: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Validate the type and the value's range."""
+        if self.kind not in FAULT_TYPES:
+            raise ValueError(f'fault type must be one of {FAULT_TYPES}, got {self.kind!r}')
+        if not math.isfinite(self.value) or not -1.0 <= self.value <= 1.0:
+            raise ValueError(f'fault value must be in [-1, 1], got {self.value!r}')
+        if self.kind == 'partial' and not 0.0 <= self.value <= 1.0:
+            raise ValueError(f'partial efficiency must be in [0, 1], got {self.value!r}')
+
+    @property
+    def label(self) -> str:
+        """Return e.g. 'dead', 'partial 0.5'."""
+        return self.kind if self.kind in ('dead', 'inverted') else f'{self.kind} {self.value:g}'
+
+
+@dataclass(frozen=True)
+class Condition:
+    """Named water and vehicle conditions: model mismatch, current, command noise."""
+
+    name: str
+    damping_scale: float = 1.0
+    thrust_scale: float = 1.0
+    current_ned: tuple = (0.0, 0.0, 0.0)
+    command_noise_std: float | None = None      # None: the campaign's (or the flight's) default
+
+    def __post_init__(self) -> None:
+        """Validate the scale factors, the current and the noise."""
+        for name in ('damping_scale', 'thrust_scale'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'condition {self.name}: {name} must be > 0, got {value!r}')
+        current = tuple(float(c) for c in self.current_ned)
+        if len(current) != 3 or not all(math.isfinite(c) for c in current):
+            raise ValueError(f'condition {self.name}: current_ned must be 3 finite numbers')
+        object.__setattr__(self, 'current_ned', current)
+        noise = self.command_noise_std
+        if noise is not None and (not math.isfinite(noise) or noise < 0.0):
+            raise ValueError(f'condition {self.name}: command_noise_std must be >= 0')
+
+    def scenario_fields(self) -> dict:
+        """Return the FlightScenario fields this condition sets."""
+        fields = {'damping_scale': self.damping_scale, 'thrust_scale': self.thrust_scale,
+                  'current_ned': self.current_ned}
+        if self.command_noise_std is not None:
+            fields['command_noise_std'] = self.command_noise_std
+        return fields
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """One task of a campaign: a scenario flown by one method with one seed."""
+
+    scenario_id: str
+    method: str
+    fault: FaultSpec
+    thruster: int
+    thruster_name: str
+    start: str
+    goal: tuple
+    condition: Condition
+    variant: str
+    overrides: tuple          # sorted (name, value) pairs of recovery-node parameters
+    seed: int
+    scenario: tuple           # sorted (name, value) pairs: the FlightScenario's fields
+
+    @property
+    def scenario_class(self) -> str:
+        """Return the class of the heat-map and the margin: fault type x start x condition."""
+        return f'{self.fault.kind} / {self.start} / {self.condition.name}'
+
+    def scenario_kwargs(self) -> dict:
+        """Return the FlightScenario keyword arguments."""
+        return dict(self.scenario)
+
+    def table_fields(self) -> dict:
+        """Return the columns of the results table that describe the scenario."""
+        kwargs = self.scenario_kwargs()
+        current = kwargs.get('current_ned', (0.0, 0.0, 0.0))
+        return {
+            'scenario_id': self.scenario_id, 'scenario_class': self.scenario_class,
+            'method': self.method, 'seed': self.seed, 'fault_type': self.fault.kind,
+            'fault_value': self.fault.value, 'thruster': self.thruster,
+            'thruster_name': self.thruster_name, 'start': self.start,
+            'goal_x': self.goal[0], 'goal_y': self.goal[1], 'condition': self.condition.name,
+            'damping_scale': kwargs.get('damping_scale', 1.0),
+            'thrust_scale': kwargs.get('thrust_scale', 1.0),
+            'current_north': current[0], 'current_east': current[1],
+            'command_noise_std': kwargs.get('command_noise_std', ''),
+            'variant': self.variant, 'overrides': json.dumps(dict(self.overrides),
+                                                             sort_keys=True),
+        }
+
+    def to_task(self) -> dict:
+        """Return what a Dask worker needs, as plain data (no classes of this package)."""
+        return {'scenario_id': self.scenario_id, 'method': self.method,
+                'scenario': self.scenario_kwargs(), 'overrides': dict(self.overrides)}
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """A validated campaign: the flight, the grid's axes, the methods (None = all)."""
+
+    flight: str
+    faults: tuple
+    thrusters: tuple
+    starts: tuple
+    goals: tuple
+    conditions: tuple
+    variants: tuple           # (name, sorted (parameter, value) pairs)
+    seeds: tuple
+    methods: tuple | None = None
+    common: tuple = ()        # sorted (name, value) pairs of COMMON_SCENARIO_KEYS
+    description: str = ''
+
+    def __post_init__(self) -> None:
+        """Check that no axis is empty and that names are unique."""
+        if ':' not in self.flight:
+            raise ValueError(f'flight must be module:function, got {self.flight!r}')
+        for name in ('faults', 'thrusters', 'starts', 'goals', 'conditions', 'variants',
+                     'seeds'):
+            if not getattr(self, name):
+                raise ValueError(f'campaign: {name} must not be empty')
+        for name, labels in (('conditions', [c.name for c in self.conditions]),
+                             ('variants', [v[0] for v in self.variants])):
+            if len(set(labels)) != len(labels):
+                raise ValueError(f'campaign: {name} names must be unique, got {labels}')
+        if self.methods is not None and len(set(self.methods)) != len(self.methods):
+            raise ValueError(f'campaign: methods must be unique, got {self.methods}')
+
+    def with_flight(self, flight: str) -> 'CampaignConfig':
+        """Return the campaign with another flight function."""
+        return CampaignConfig(flight, self.faults, self.thrusters, self.starts, self.goals,
+                              self.conditions, self.variants, self.seeds, self.methods,
+                              self.common, self.description)
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{where} must be a number, got {value!r}')
+    return float(value)
+
+
+def _list(data: Mapping, key: str, default=None) -> list:
+    value = data.get(key, default)
+    if not isinstance(value, list):
+        raise ValueError(f'campaign: {key} must be a list, got {value!r}')
+    return value
+
+
+def _thruster_index(value: Any, names: tuple) -> int:
+    if isinstance(value, str) and value in names:
+        return names.index(value)
+    if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names):
+        return value
+    raise ValueError(f'campaign: thruster must be an index below {len(names)} or one of '
+                     f'{names}, got {value!r}')
+
+
+def _overrides(data: Any, where: str) -> tuple:
+    if data is None:
+        return ()
+    if not isinstance(data, Mapping):
+        raise ValueError(f'{where} must be a mapping of parameter: value, got {data!r}')
+    for name, value in data.items():
+        if not isinstance(name, str) or not isinstance(value, (bool, int, float, str)):
+            raise ValueError(f'{where}: {name!r}: value must be a scalar, got {value!r}')
+    return tuple(sorted(data.items()))
+
+
+def campaign_config_from_dict(data: Any, thruster_names: tuple) -> CampaignConfig:
+    """Return the validated campaign of a parsed YAML mapping (thrusters by these names)."""
+    if not isinstance(data, Mapping):
+        raise ValueError('campaign: the file must hold a mapping')
+    unknown = set(data) - CONFIG_KEYS
+    if unknown:
+        raise ValueError(f'campaign: unknown keys {sorted(unknown)} (known: '
+                         f'{sorted(CONFIG_KEYS)})')
+    faults = []
+    for item in _list(data, 'faults'):
+        if not isinstance(item, Mapping) or set(item) - {'type', 'value'}:
+            raise ValueError(f'campaign: a fault is {{type: T, value: V}}, got {item!r}')
+        faults.append(FaultSpec(str(item.get('type')),
+                                _number(item.get('value', 0.0), 'fault value')))
+    thrusters = tuple(_thruster_index(t, thruster_names) for t in _list(data, 'thrusters'))
+    starts = tuple(_list(data, 'starts', ['rest']))
+    for start in starts:
+        if start not in STARTS:
+            raise ValueError(f'campaign: start must be one of {STARTS}, got {start!r}')
+    goals = []
+    for goal in _list(data, 'goals'):
+        if not isinstance(goal, list) or len(goal) != 2:
+            raise ValueError(f'campaign: a goal is [x, y], got {goal!r}')
+        goals.append(tuple(_number(g, 'goal coordinate') for g in goal))
+    raw_conditions = data.get('conditions', {'nominal': {}})
+    if not isinstance(raw_conditions, Mapping):
+        raise ValueError('campaign: conditions must map names to settings')
+    conditions = []
+    for name, settings in raw_conditions.items():
+        settings = settings or {}
+        if not isinstance(settings, Mapping) or set(settings) - CONDITION_KEYS:
+            raise ValueError(f'campaign: condition {name}: settings must be among '
+                             f'{sorted(CONDITION_KEYS)}, got {settings!r}')
+        conditions.append(Condition(str(name), **{
+            key: (tuple(value) if isinstance(value, list) else _number(value, key))
+            for key, value in settings.items()}))
+    raw_variants = data.get('variants', {'default': {}})
+    if not isinstance(raw_variants, Mapping):
+        raise ValueError('campaign: variants must map names to parameter overrides')
+    variants = tuple((str(name), _overrides(overrides, f'campaign: variant {name}'))
+                     for name, overrides in raw_variants.items())
+    seeds = data.get('seeds', 1)
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ValueError('campaign: seeds must be a count >= 1 or a list')
+        seeds = list(range(seeds))
+    if not isinstance(seeds, list) or not all(
+            isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2 ** 31 for s in seeds):
+        raise ValueError(f'campaign: seeds must be a count or a list of seeds, got {seeds!r}')
+    methods = data.get('methods', 'all')
+    if methods == 'all':
+        methods = None
+    elif not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
+        raise ValueError(f"campaign: methods must be 'all' or a list of names, got {methods!r}")
+    common = data.get('scenario', {}) or {}
+    if not isinstance(common, Mapping) or set(common) - COMMON_SCENARIO_KEYS:
+        raise ValueError(f'campaign: scenario may set {sorted(COMMON_SCENARIO_KEYS)}, got '
+                         f'{common!r}')
+    return CampaignConfig(
+        flight=str(data.get('flight', DEFAULT_FLIGHT)), faults=tuple(faults),
+        thrusters=thrusters, starts=starts, goals=tuple(goals), conditions=tuple(conditions),
+        variants=variants, seeds=tuple(seeds),
+        methods=None if methods is None else tuple(methods),
+        common=tuple(sorted((k, _number(v, k)) for k, v in common.items())),
+        description=str(data.get('description', '')))
+
+
+def load_campaign_config(path: str | Path, thruster_names: tuple) -> CampaignConfig:
+    """Load and validate a campaign YAML; errors name the file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ValueError(f'{path}: cannot read the campaign: {error}') from None
+    except yaml.YAMLError as error:
+        raise ValueError(f'{path}: not valid YAML: {error}') from None
+    try:
+        return campaign_config_from_dict(data, thruster_names)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f'{path}: {error}') from None
+
+
+def bundled_config_path(name: str = 'campaign_default.yaml') -> Path:
+    """Return a campaign bundled in config/ (source tree or installed share)."""
+    source = Path(__file__).resolve().parents[2] / 'config' / name
+    if source.is_file():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('auv_fault_recovery')) / 'config' / name
+    except Exception as error:  # noqa: B902 - any lookup failure means "not installed"
+        raise ValueError(f'{name} not found next to the sources nor in the ament index: '
+                         f'{error}') from None
+
+
+def _digest(flight: str, method: str, scenario: tuple, overrides: tuple) -> str:
+    text = json.dumps([flight, method, scenario, overrides], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def expand(config: CampaignConfig, methods: tuple, thruster_names: tuple) -> list:
+    """Return the campaign's scenarios in grid order (see the module docstring)."""
+    if not methods:
+        raise ValueError('campaign: no method to fly')
+    specs = []
+    for fault, thruster, start, goal, condition, (variant, overrides), seed, method in \
+            itertools.product(config.faults, config.thrusters, config.starts, config.goals,
+                              config.conditions, config.variants, config.seeds, methods):
+        fields = dict(config.common)
+        fields.update(condition.scenario_fields())
+        fields.update(fault_type=fault.kind, fault_thruster=thruster,
+                      fault_value=fault.value, start=start, goal=goal, seed=seed)
+        scenario = tuple(sorted(fields.items()))
+        readable = (f'{fault.kind}{"" if fault.kind in ("dead", "inverted") else fault.value}'
+                    f'-{thruster_names[thruster]}-{start}-{goal[0]:g},{goal[1]:g}'
+                    f'-{condition.name}-{variant}-s{seed}-{method}')
+        specs.append(ScenarioSpec(
+            scenario_id=f'{readable}-{_digest(config.flight, method, scenario, overrides)}',
+            method=method, fault=fault, thruster=thruster,
+            thruster_name=thruster_names[thruster], start=start, goal=goal,
+            condition=condition, variant=variant, overrides=overrides, seed=seed,
+            scenario=scenario))
+    return specs

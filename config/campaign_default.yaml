@@ -1,0 +1,30 @@
+# Recovery campaign: issue #10's scenario matrix (recovery_campaign's default; bench_scenarios
+# --full). 4 faults x 3 thrusters x 2 starts x 3 goals x 2 conditions = 144 scenarios, times
+# the seeds and the methods (all of the flight's: none, reallocation, top1, paper, recovery and
+# mpc once it exists): 2160 flights with 3 seeds and 5 methods. The grammar is in
+# auv_fault_recovery/campaign/grid.py.
+description: "Issue #10's scenario matrix"
+flight: auv_fault_recovery.core.closed_loop:fly_method
+methods: all
+faults:
+  - {type: dead}
+  - {type: partial, value: 0.5}        # half thrust left
+  - {type: stuck, value: 0.3}          # rotor stuck at 30 % forward
+  - {type: inverted}
+thrusters: [surge_port, surge_starboard, sway]
+starts: [cruising, rest]               # cruising: nominal control toward the goal first
+goals:                                 # m NED from the start (0, 0, 5) heading north
+  - [3.0, 0.0]                         # 3 m ahead
+  - [0.0, 3.0]                         # 3 m abeam (starboard)
+  - [-2.0, 4.0]
+conditions:
+  nominal: {}
+  # The mismatch of bench_replan and the issue: the onboard model knows neither.
+  mismatch: {damping_scale: 0.8, thrust_scale: 0.8, current_ned: [0.0, 0.05, 0.0]}
+variants:
+  default: {}                          # the recovery node's defaults
+seeds: 3
+scenario:
+  duration_s: 60.0                     # the plan horizon of the node (horizon_s)
+  command_noise_std: 0.02              # the mock vehicle's default
+  detection_latency_s: 0.25            # bench_fdi's p95 isolation latency, 0.251 s
