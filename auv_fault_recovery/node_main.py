@@ -12,48 +12,127 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The main() of every node: spin until SIGINT or an external shutdown, then shut down."""
+"""
+The main() of every node: spin until SIGINT, SIGTERM or an external shutdown; exit 0.
 
+What has to be survived: a terminal's Ctrl-C under `ros2 launch` sends SIGINT to the whole
+process group, so each node gets one SIGINT from the terminal and a second from launch a moment
+later; launch escalates to SIGTERM after 5 s and to SIGKILL after 5 s more. Any of them can land
+anywhere: in the imports, in rclpy.init, in the node's constructor, while it spins or plans, or
+inside destroy_node (where the KeyboardInterrupt of the former handler left a traceback and exit
+code -2, issue #12).
+
+So no handler here raises. SIGINT and SIGTERM only set a stop request (`stop_requested`);
+rclpy's own handlers, which rclpy.init installs for both signals on top of ours (they call the
+previous handler first), shut the context down and wake the executor, so rclpy.spin returns.
+spin_node checks the request before rclpy.init, before the node is made and before it spins;
+a constructor that fails after a signal (rclpy refuses to create entities on a context that is
+shut down) is the stop, not an error. Once the node is destroyed both signals are ignored:
+Python resets a signal with a Python handler to its default (terminate) while it finalises,
+and a second SIGINT landing there would end the process with -2.
+
+The console scripts should point here (`mock_vehicle_node = auv_fault_recovery.node_main:
+mock_vehicle_node`, ...): this module imports nothing heavy, so the handlers are in place
+within milliseconds of the interpreter's start, before numpy, numba and rclpy are imported;
+the node's module is imported afterwards. Only a signal during the interpreter's own start-up,
+before any code of this package runs, still ends the process the default way.
+"""
+
+import importlib
 import signal
 import threading
-from typing import Callable
+from typing import Callable, TYPE_CHECKING
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_stop = threading.Event()
 
 
-def spin_node(make_node: Callable[[], Node], args: list[str] | None = None,
-              before_spin: Callable[[Node], None] | None = None) -> None:
+def _on_stop_signal(signum: int, frame) -> None:
+    _stop.set()
+
+
+def stop_requested() -> bool:
+    """Return True once SIGINT or SIGTERM arrived (after install_signal_handlers)."""
+    return _stop.is_set()
+
+
+def install_signal_handlers() -> None:
+    """Make SIGINT and SIGTERM set the stop request; never raise (main thread only)."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _on_stop_signal)
+
+
+def _ignore_signals() -> None:
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+
+
+def spin_node(make_node: Callable[[], 'Node'], args: list[str] | None = None,
+              before_spin: Callable[['Node'], None] | None = None) -> None:
     """
-    Create the node, spin it, and shut down in order; exit quietly on SIGINT.
+    Create the node, spin it until a stop signal or an external shutdown, shut down in order.
 
-    SIGINT raises KeyboardInterrupt in the main thread; if that happens inside the conversion
-    of a message rclpy is taking, pybind11 turns it into a RuntimeError ('Unable to convert
-    call argument', seen under load; cf. ros/joint_state_publisher#117). A handler of ours,
-    installed before rclpy.init so that rclpy's own handler chains to it, tells the two apart:
-    that RuntimeError after a SIGINT is the interrupt, any other one is a real error.
+    Returns normally (exit code 0) however many SIGINT and SIGTERM arrive, and wherever.
+    An exception that is not caused by the stop (the context shut down under a constructor or
+    a callback) propagates.
     """
-    interrupted = threading.Event()
+    install_signal_handlers()
+    if stop_requested():
+        _ignore_signals()
+        return
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
 
-    def on_sigint(signum: int, frame) -> None:
-        interrupted.set()
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_sigint)
     rclpy.init(args=args)
-    node: Node | None = None
+    node = None
     try:
-        node = make_node()
-        if before_spin is not None:
-            before_spin(node)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if not interrupted.is_set():
+        if stop_requested():
+            return
+        try:
+            node = make_node()
+            if before_spin is not None:
+                before_spin(node)
+        except Exception:  # noqa: B902 - only when the stop shut the context down under it
+            if stop_requested() or not rclpy.ok():
+                return
             raise
+        if stop_requested():
+            return
+        try:
+            rclpy.spin(node)
+        except ExternalShutdownException:
+            pass
+        except Exception:  # noqa: B902 - a callback that met the context shut down mid-way
+            if not stop_requested():
+                raise
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            _ignore_signals()
+
+
+def _run(module: str) -> None:
+    """Install the handlers, then import the node's module and run its main()."""
+    install_signal_handlers()
+    importlib.import_module(f'auv_fault_recovery.{module}').main()
+
+
+def mock_vehicle_node() -> None:
+    """Run the mock vehicle as a console script, its signal handlers before its imports."""
+    _run('mock_vehicle_node')
+
+
+def fault_monitor_node() -> None:
+    """Run the fault monitor as a console script, its signal handlers before its imports."""
+    _run('fault_monitor_node')
+
+
+def recovery_node() -> None:
+    """Run the recovery node as a console script, its signal handlers before its imports."""
+    _run('recovery_node')

@@ -46,7 +46,13 @@ class NodeProcess:
     """A console-script node as a subprocess in a namespace, its output in a log file."""
 
     def __init__(self, node: str, namespace: str, log_path: Path, params: dict,
-                 params_file: Path | None = None) -> None:
+                 params_file: Path | None = None, new_session: bool = False) -> None:
+        """
+        Start the node; with new_session, in a process group of its own (see signal_group).
+
+        Own group: like a node under `ros2 launch` in a terminal, where Ctrl-C sends SIGINT to
+        every process of the group, and nothing the test runner's group gets reaches the node.
+        """
         self.namespace = namespace
         self.name = f'{namespace}/{node}'
         self.log_path = log_path
@@ -57,7 +63,15 @@ class NodeProcess:
             cmd += ['-p', f'{key}:={ros_value(value)}']
         self._log = open(log_path, 'w')
         self.proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=self._log,
-                                     stderr=subprocess.STDOUT)
+                                     stderr=subprocess.STDOUT, start_new_session=new_session)
+
+    def signal_group(self, signum: int) -> None:
+        """Send a signal to the node's process group, as a terminal's Ctrl-C does (new_session)."""
+        os.killpg(self.proc.pid, signum)
+
+    def signal(self, signum: int) -> None:
+        """Send a signal to the node's process only, as launch does."""
+        self.proc.send_signal(signum)
 
     def topic(self, name: str) -> str:
         """Return the node's topic `name` in its namespace."""
