@@ -1,0 +1,679 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Closed-loop recovery strategies over the controllable thrusters: re-allocation and tracking.
+
+Both laws command the controllable horizontal thrusters from the state (odometry) and hold the
+depth with the rollouts' PD law on the controllable vertical thrusters (rollout.depth_hold_law).
+Dead and stuck thrusters get 0 (a stuck rotor follows its stuck command whatever is asked).
+
+Planar allocation (PlanarAllocation). The variable of thruster j is its healthy-equivalent
+thrust phi_j = max_thrust_j |c_j| c_j; its column in the planar rows (X, Y, N) of B is scaled by
+its known thrust gain (efficiency, negative where inverted), so partial and inverted thrusters
+are used with their gain. A stuck thruster's steady thrust (its stuck command through the thrust
+law) is a known wrench w_s, subtracted from every demand. Why not least squares over (X, Y, N):
+with surge_port dead the remaining surge and sway thrusters cannot give position and heading
+together (rank 2), and a least-squares compromise across newtons and newton-metres traded the
+surge demand against the yaw demand into almost no thrust; the old re-allocation parked 1.9 to
+9.9 m off the goal from rest (issues #10, #16). Instead, by the rank of the (X, Y) rows:
+  - MODE_FULL (rank 2: body X and Y both reachable): position first. phi = K_xy tau_xy + k_N
+    tau_N with K_xy = (I - k_N A_N) A_xy^+ and k_N = (A_N P)^+, P = I - A_xy^+ A_xy: the yaw
+    demand acts only in the null space of the position rows. Where that null space cannot turn
+    the vehicle (surge_port or surge_starboard dead or stuck) the heading floats: the position is
+    still reachable from any heading, and the vehicle crabs toward the goal as it turns.
+  - MODE_STEERED (rank 1: only one body direction d, e.g. sway dead): the vehicle turns d (or
+    -d) onto the planar force the position loop asks for and pushes along d with its
+    projection; rows [d^T A_xy; A_N], heading first (without it there is no way to the goal).
+  - MODE_NONE (rank 0): nothing moves the vehicle in the plane; depth hold only.
+Saturation keeps the priority: the first demand is scaled by the largest s1 in [0, 1] that keeps
+every thruster within its limits, then the second by the largest s2 that fits in what is left;
+scaling, not clipping, keeps the direction of the planar force.
+
+Velocity loop (as core.nominal_control, per axis X, Y, N): tau = M_ii k_v (nu_d - nu) +
+D(nu_d) nu_d + g(eta), then tau - w_s. Heading errors are taken through sin(e) (cos(e) >= 0) or
++-1 (cos(e) < 0): the yaw-rate setpoint saturates beyond 0.25 rad with the default gains anyway,
+and the laws need no atan2 (the batched kernel evaluates them for every run at every step).
+
+Re-allocation (ReallocationFeedback), the go-to-point law:
+  - MODE_FULL: world velocity setpoint k_p e (norm capped at max_speed) in body axes; heading,
+    where controllable, toward the goal beyond line_of_sight_radius and held within it (the held
+    heading is set on entering the radius and cleared beyond twice the radius, as the nominal
+    controller does; it is the law's only state, carried per run by the kernel).
+  - MODE_STEERED: the same velocity loop with its gains scaled by steer_gain_scale gives a
+    body force F; yaw-rate setpoint steer_heading_gain times the part of F across d beyond a
+    dead band (the loop's force at stop_radius), over |F|, sign flipped when F . d < 0 (push
+    backwards); the push along d is F . d, faded in between steer_align_angle and 0 off F.
+Tracking (TrackingFeedback): a plan's commands as feedforward (in thrust, phi_ff), plus feedback
+on the error to the plan's predicted state at the same step: a world acceleration k_v (k_p e_p +
+e_v) times the mass on the position rows, and M_NN k_r (k_psi e_psi + e_r) on the yaw row,
+through the same allocation and priority (phi_ff first, within the limits). After the plan's
+horizon the re-allocation law takes over, on the goal (or on the plan's end point).
+"""
+
+from dataclasses import dataclass, field
+import math
+
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core import rollout
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.vehicle import VehicleConfig
+import numpy as np
+
+PLANAR_AXES = (0, 1, 5)
+"""Rows of the 6-DOF wrench the planar allocation acts on: X (surge), Y (sway), N (yaw)."""
+MODE_NONE = 0
+MODE_FULL = 1
+MODE_STEERED = 2
+MODE_NAMES = ('none', 'full', 'steered')
+KINDS = ('reallocation', 'tracking')
+FINAL_HOLDS = ('goal', 'plan_end')
+# The tracking index floor(t / dt + eps): t = k dt computed in floating point can fall an ulp
+# below k dt; 1e-6 of a step is far below any control period.
+_INDEX_EPSILON = 1e-6
+
+
+def _number(value, name: str, minimum: float = 0.0, strict: bool = True) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f'{name}: expected a number, got {value!r}')
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name}: expected a number, got {value!r}') from None
+    if not math.isfinite(number) or number < minimum or (strict and number == minimum):
+        bound = f'> {minimum:g}' if strict else f'>= {minimum:g}'
+        raise ValueError(f'{name}: must be finite and {bound}, got {value!r}')
+    return number
+
+
+@dataclass(frozen=True)
+class FeedbackGains:
+    """
+    Gains and limits of the feedback strategies (the nominal controller's, core.nominal_control).
+
+    Closed loop per translational axis e'' + k_v e' + k_v k_p e = 0 (zeta = 0.91 with the
+    defaults); the same gains act on the tracking error.
+    """
+
+    position_gain: float = 0.3          # 1/s, k_p: position error -> velocity setpoint
+    velocity_gain: float = 1.0          # 1/s, k_v: velocity error -> acceleration
+    max_speed: float = 0.5              # m/s, horizontal (top surge speed 0.7 m/s)
+    heading_gain: float = 0.8           # 1/s, k_psi: heading error -> yaw-rate setpoint
+    yaw_rate_gain: float = 4.0          # 1/s, k_r: yaw-rate error -> angular acceleration
+    max_yaw_rate: float = 0.2           # rad/s
+    line_of_sight_radius: float = 1.0   # m: head for the goal beyond, hold the heading within
+    # m: MODE_STEERED stops steering within it. 5 cm: twice the odometry position noise
+    # (1 cm) plus margin, small against the 0.2 m success radius.
+    stop_radius: float = 0.05
+    rcond: float = 1e-3                 # relative cut-off of singular values (rank decisions)
+    # MODE_STEERED (one planar force direction, e.g. sway dead), tuned on the core model from
+    # rest at (0, 0, 5) m, sway dead, goals (3, 0), (0, 3), (3, -3), (-2, 4), (10, 5), sigma 0.02:
+    # the position loop slower than the turn (its gains scaled by steer_gain_scale: with the
+    # full gains the force direction turned faster than the vehicle and it ended 0.09 to
+    # 0.18 m off; 0.3 ended 0.16 m off, slower), a stiffer and faster turn, and a push only
+    # within steer_align_angle of the force (20 deg: 0.02 to 0.17 m). Measured final errors
+    # 0.03 to 0.07 m with these values.
+    steer_gain_scale: float = 0.5       # factor on position_gain and velocity_gain
+    steer_heading_gain: float = 2.4     # 1/s: force direction error (sine) -> yaw rate
+    steer_max_yaw_rate: float = 0.3     # rad/s (the surge pair turns at up to ~0.38)
+    steer_align_angle: float = math.radians(60.0)   # rad: push along d only within it
+
+    def __post_init__(self) -> None:
+        """Validate: every gain and limit finite and > 0, rcond in (0, 1)."""
+        for name in ('position_gain', 'velocity_gain', 'max_speed', 'heading_gain',
+                     'yaw_rate_gain', 'max_yaw_rate', 'line_of_sight_radius', 'stop_radius',
+                     'rcond', 'steer_gain_scale', 'steer_heading_gain', 'steer_max_yaw_rate',
+                     'steer_align_angle'):
+            object.__setattr__(self, name, _number(getattr(self, name), name))
+        if self.rcond >= 1.0:
+            raise ValueError(f'rcond: must be < 1, got {self.rcond}')
+        if self.steer_align_angle >= math.pi / 2.0:
+            raise ValueError(f'steer_align_angle: must be < pi / 2, got {self.steer_align_angle}')
+
+
+def _pinv(matrix: np.ndarray, rcond: float) -> np.ndarray:
+    if matrix.size == 0 or not np.any(matrix):
+        return np.zeros(matrix.shape[::-1])
+    return np.linalg.pinv(matrix, rcond=rcond)
+
+
+def _rank(matrix: np.ndarray, rcond: float) -> int:
+    if matrix.size == 0:
+        return 0
+    singular = np.linalg.svd(matrix, compute_uv=False)
+    return int(np.sum(singular > rcond * max(singular.max(), 1e-300))) if singular.max() > 1e-9 \
+        else 0
+
+
+class PlanarAllocation:
+    """
+    The reduced allocation of a vehicle with known faults (see the module docstring).
+
+    Attributes used by the laws and the kernel: columns (controllable horizontal thrusters),
+    vertical (controllable vertical thrusters), mode, heading_controllable, position_map (m, 2)
+    for MODE_FULL, direction (2,), along_map (m,) for MODE_STEERED, heading_map (m,), the
+    stuck wrench (X, Y, N), force limits, the planar mass, damping and restoring terms.
+    """
+
+    def __init__(self, vehicle: VehicleConfig, faults: FaultState, rcond: float) -> None:
+        n = vehicle.thruster_count
+        if not isinstance(faults, FaultState) or faults.thruster_count != n:
+            raise ValueError(f'faults: expected a FaultState of {n} thrusters, got {faults!r}')
+        controllable = faults.controllable()
+        gain = faults.thrust_gain()
+        self.columns = tuple(j for j in vehicle.indices_in_group('horizontal')
+                             if controllable[j])
+        self.vertical = tuple(j for j in vehicle.indices_in_group('vertical') if controllable[j])
+        columns = list(self.columns)
+        planar = vehicle.thruster_allocation[list(PLANAR_AXES)]
+        allocation = planar[:, columns] * gain[columns]
+        self.allocation = allocation
+        stuck = faults.stuck_mask()
+        stuck_thrust = np.where(stuck, gain * dynamics.thrust_from_rotor_speed(
+            np.nan_to_num(faults.stuck_values()), vehicle.max_thrust), 0.0)
+        self.stuck_wrench = planar @ stuck_thrust
+        m = len(columns)
+        self.position_map = np.zeros((m, 2))
+        self.along_map = np.zeros(m)
+        self.heading_map = np.zeros(m)
+        self.direction = np.zeros(2)
+        self.heading_controllable = False
+        rows_xy = allocation[:2]
+        rank_xy = _rank(rows_xy, rcond)
+        if rank_xy == 2:
+            self.mode = MODE_FULL
+            position = _pinv(rows_xy, rcond)
+            null = np.eye(m) - position @ rows_xy
+            yaw_in_null = allocation[2] @ null
+            if np.linalg.norm(yaw_in_null) > rcond * max(np.linalg.norm(allocation[2]), 1e-300):
+                self.heading_controllable = True
+                self.heading_map = yaw_in_null / float(yaw_in_null @ yaw_in_null)
+                position = position - np.outer(self.heading_map, allocation[2] @ position)
+            self.position_map = position
+        elif rank_xy == 1:
+            self.mode = MODE_STEERED
+            u, _, _ = np.linalg.svd(rows_xy)
+            direction = u[:, 0]
+            # Sign convention: the direction with a non-negative largest entry (+X for sway
+            # dead), so that "forward" is forward.
+            if direction[np.argmax(np.abs(direction))] < 0.0:
+                direction = -direction
+            self.direction = direction
+            rows = np.vstack([direction @ rows_xy, allocation[2]])
+            if _rank(rows, rcond) == 2:
+                self.heading_controllable = True
+                steered = _pinv(rows, rcond)
+                self.along_map = steered[:, 0]
+                self.heading_map = steered[:, 1]
+            else:
+                self.along_map = _pinv(rows[:1], rcond)[:, 0]
+        else:
+            self.mode = MODE_NONE
+        max_thrust = vehicle.max_thrust[columns]
+        self.max_thrust = max_thrust
+        self.command_min = vehicle.command_min[columns]
+        self.command_max = vehicle.command_max[columns]
+        # Thrust limits of each column at its command limits (phi = max_thrust |c| c).
+        self.force_min = -max_thrust * self.command_min ** 2 * (self.command_min < 0.0)
+        self.force_max = max_thrust * self.command_max ** 2 * (self.command_max > 0.0)
+        mass = np.diag(vehicle.mass_matrix)
+        self.mass = mass[list(PLANAR_AXES)]
+        self.linear_damping = np.asarray(vehicle.linear_damping)[list(PLANAR_AXES)]
+        self.quadratic_damping = np.asarray(vehicle.quadratic_damping)[list(PLANAR_AXES)]
+        d = self.direction
+        self.along_mass = float(d @ (self.mass[:2] * d))
+        self.along_linear_damping = float(d @ (self.linear_damping[:2] * d))
+        self.along_quadratic_damping = float(d @ (self.quadratic_damping[:2] * d))
+        # g(eta) on the planar rows: -(W - B) k_xy and -((W r_g - B r_b) x k)_z, k = R^T e_z.
+        self.net_weight = vehicle.weight - vehicle.buoyancy
+        self.moment_arm = vehicle.weight * np.array(vehicle.center_of_gravity) - \
+            vehicle.buoyancy * np.array(vehicle.center_of_buoyancy)
+
+    @property
+    def mode_name(self) -> str:
+        """Return 'none', 'full' or 'steered'."""
+        return MODE_NAMES[self.mode]
+
+    def restoring(self, state: np.ndarray) -> np.ndarray:
+        """Return g(eta) on the rows X, Y, N (what the velocity loop compensates)."""
+        x, y, z, w = state[4], state[5], state[6], state[3]
+        k0 = 2.0 * (x * z - y * w)
+        k1 = 2.0 * (y * z + x * w)
+        a = self.moment_arm
+        return np.array([-self.net_weight * k0, -self.net_weight * k1,
+                         -(a[0] * k1 - a[1] * k0)])
+
+    def combine(self, base: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        """Return base + s1 first + s2 second with the largest s1, then s2, within the limits."""
+        base = np.clip(base, self.force_min, self.force_max)
+        scale = _fit(base, first, self.force_min, self.force_max)
+        base = base + scale * first
+        return base + _fit(base, second, self.force_min, self.force_max) * second
+
+    def commands(self, thrust: np.ndarray) -> np.ndarray:
+        """Return the commands of the columns that give healthy-equivalent thrusts phi."""
+        command = np.sign(thrust) * np.sqrt(np.abs(thrust) / self.max_thrust)
+        return np.clip(command, self.command_min, self.command_max)
+
+    def thrust(self, command: np.ndarray) -> np.ndarray:
+        """Return the healthy-equivalent thrusts phi of the columns' commands (clipped)."""
+        command = np.clip(command, self.command_min, self.command_max)
+        return self.max_thrust * np.abs(command) * command
+
+
+def _fit(base: np.ndarray, step: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
+    """Return the largest s in [0, 1] with low <= base + s step <= high."""
+    scale = 1.0
+    for b, d, lo, hi in zip(base, step, low, high):
+        if d > 0.0:
+            scale = min(scale, (hi - b) / d)
+        elif d < 0.0:
+            scale = min(scale, (lo - b) / d)
+    return max(scale, 0.0)
+
+
+def _heading(state: np.ndarray) -> tuple:
+    """Return (cos psi, sin psi) of a state: the body x axis projected on the plane."""
+    w, x, y, z = state[3], state[4], state[5], state[6]
+    c = 1.0 - 2.0 * (y * y + z * z)
+    s = 2.0 * (x * y + z * w)
+    norm = math.sqrt(c * c + s * s)
+    return c / norm, s / norm
+
+
+def _heading_error(ref_c: float, ref_s: float, c: float, s: float) -> float:
+    """Return sin(psi_ref - psi), or +-1 when the error is beyond a quarter turn."""
+    sin_e = ref_s * c - ref_c * s
+    cos_e = ref_c * c + ref_s * s
+    return sin_e if cos_e >= 0.0 else math.copysign(1.0, sin_e)
+
+
+def _clip(value: float, bound: float) -> float:
+    return min(max(value, -bound), bound)
+
+
+class _Law:
+    """What both strategies share: model, faults, allocation, depth hold and validation."""
+
+    def __init__(self, vehicle: VehicleConfig, faults: FaultState, goal_xyz, z_ref: float,
+                 gains: 'FeedbackGains | None') -> None:
+        if not isinstance(vehicle, VehicleConfig):
+            raise ValueError(f'vehicle: expected a VehicleConfig, got {type(vehicle).__name__}')
+        self.gains = FeedbackGains() if gains is None else gains
+        if not isinstance(self.gains, FeedbackGains):
+            raise ValueError(f'gains: expected FeedbackGains, got {type(self.gains).__name__}')
+        goal = np.asarray(goal_xyz, dtype=float)
+        if goal.shape != (3,) or not np.all(np.isfinite(goal)):
+            raise ValueError(f'goal_xyz: expected 3 finite numbers (x, y, z NED), got '
+                             f'{goal_xyz!r}')
+        self.vehicle = vehicle
+        self.faults = faults
+        self.allocation = PlanarAllocation(vehicle, faults, self.gains.rcond)
+        self.goal_xyz = tuple(float(g) for g in goal)
+        self.z_ref = _number(z_ref, 'z_ref', minimum=-math.inf)
+        self._size = dynamics.state_size(vehicle.thruster_count)
+
+    def _check(self, t: float, state: np.ndarray) -> np.ndarray:
+        state = np.asarray(state, dtype=float)
+        if state.shape != (self._size,) or not np.all(np.isfinite(state)):
+            raise ValueError(f'state: expected {self._size} finite numbers, got shape '
+                             f'{state.shape}')
+        if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t) and t >= 0.0):
+            raise ValueError(f't: expected a finite time >= 0 s, got {t!r}')
+        return state
+
+    def _output(self, state: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+        command = np.zeros(self.vehicle.thruster_count)
+        command[list(self.allocation.columns)] = self.allocation.commands(thrust)
+        for j in self.allocation.vertical:
+            command[j] = rollout.depth_hold_law(self.vehicle, self.faults, j, state, self.z_ref)
+        return command
+
+
+class ReallocationFeedback(_Law):
+    """
+    The re-allocation strategy: go to goal_xyz (x, y) over the controllable thrusters.
+
+    z_ref: the depth the vertical thrusters hold (the rollouts hold the start depth).
+    State: the heading held near the goal (MODE_FULL with a controllable heading); reset()
+    clears it.
+    """
+
+    kind = 'reallocation'
+
+    def __init__(self, vehicle: VehicleConfig, faults: FaultState, goal_xyz, z_ref: float,
+                 gains: FeedbackGains | None = None) -> None:
+        super().__init__(vehicle, faults, goal_xyz, z_ref, gains)
+        self._held: tuple | None = None
+
+    def reset(self) -> None:
+        """Forget the held heading (a new goal, or the strategy taking over again)."""
+        self._held = None
+
+    @property
+    def held_heading(self) -> tuple | None:
+        """Return the held heading as (cos, sin), None when not holding."""
+        return self._held
+
+    def command(self, t: float, state: np.ndarray) -> np.ndarray:
+        """Return the n thruster commands at t s after take-over, from a state vector."""
+        state = self._check(t, state)
+        return self._output(state, self._thrust(state))
+
+    def _thrust(self, state: np.ndarray) -> np.ndarray:
+        alloc = self.allocation
+        g = self.gains
+        c, s = _heading(state)
+        ex = self.goal_xyz[0] - state[0]
+        ey = self.goal_xyz[1] - state[1]
+        distance = math.sqrt(ex * ex + ey * ey)
+        u, v, r = state[7], state[8], state[12]
+        restoring = alloc.restoring(state)
+        if alloc.mode == MODE_NONE:
+            return np.zeros(len(alloc.columns))
+        if alloc.mode == MODE_FULL:
+            tau_x, tau_y = self._planar_force(g.position_gain, g.velocity_gain, ex, ey,
+                                              distance, c, s, u, v, restoring)
+            first = alloc.position_map @ np.array([tau_x, tau_y])
+            second = np.zeros(len(alloc.columns))
+            if alloc.heading_controllable:
+                if distance > 2.0 * g.line_of_sight_radius:
+                    self._held = None
+                if self._held is None and distance <= g.line_of_sight_radius:
+                    self._held = (c, s)
+                if self._held is None:
+                    ref_c, ref_s = ex / distance, ey / distance
+                else:
+                    ref_c, ref_s = self._held
+                r_d = _clip(g.heading_gain * _heading_error(ref_c, ref_s, c, s), g.max_yaw_rate)
+                tau_n = self._yaw_moment(r_d, r) + restoring[2] - alloc.stuck_wrench[2]
+                second = alloc.heading_map * tau_n
+            return alloc.combine(np.zeros(len(alloc.columns)), first, second)
+        # MODE_STEERED: turn d (or -d) onto the force the (slower) position loop asks for,
+        # and push along d with that force's projection once d points near it. A law that
+        # steered d at the goal instead orbited it 0.25 to 0.4 m off: turning while moving
+        # skids the vehicle sideways (0.09 m/s at 0.46 m/s and 0.05 rad/s, measured), and
+        # with no sway thruster and quadratic damping that drift takes tens of seconds to
+        # die; the force of the velocity loop includes braking it.
+        d0, d1 = alloc.direction
+        kp = g.position_gain * g.steer_gain_scale
+        kv = g.velocity_gain * g.steer_gain_scale
+        fx, fy = self._planar_force(kp, kv, ex, ey, distance, c, s, u, v, restoring)
+        along = d0 * fx + d1 * fy
+        across = d0 * fy - d1 * fx
+        force = math.sqrt(along * along + across * across)
+        r_d = 0.0
+        go = 0.0
+        if force > 0.0:
+            # Steer on the force beyond a dead band (the loop's force at stop_radius from the
+            # goal): near the goal its direction is noise.
+            dead_band = alloc.along_mass * kv * kp * g.stop_radius
+            excess = max(abs(across) - dead_band, 0.0) / force
+            sign = 1.0 if along >= 0.0 else -1.0   # along < 0: push backwards along -d
+            r_d = _clip(g.steer_heading_gain * sign * math.copysign(excess, across),
+                        g.steer_max_yaw_rate)
+            align = math.cos(g.steer_align_angle)
+            go = max(abs(along) / force - align, 0.0) / (1.0 - align)
+        tau_n = self._yaw_moment(r_d, r) + restoring[2] - alloc.stuck_wrench[2]
+        return alloc.combine(np.zeros(len(alloc.columns)), alloc.heading_map * tau_n,
+                             alloc.along_map * (along * go))
+
+    def _planar_force(self, kp: float, kv: float, ex: float, ey: float, distance: float,
+                      c: float, s: float, u: float, v: float, restoring: np.ndarray) -> tuple:
+        """Return the body (X, Y) force of the velocity loop, the stuck wrench deducted."""
+        alloc = self.allocation
+        speed = kp * distance
+        scale = self.gains.max_speed / speed if speed > self.gains.max_speed else 1.0
+        vx = kp * ex * scale
+        vy = kp * ey * scale
+        u_d = c * vx + s * vy
+        v_d = -s * vx + c * vy
+        fx = alloc.mass[0] * kv * (u_d - u) + \
+            (alloc.linear_damping[0] + alloc.quadratic_damping[0] * abs(u_d)) * u_d + \
+            restoring[0] - alloc.stuck_wrench[0]
+        fy = alloc.mass[1] * kv * (v_d - v) + \
+            (alloc.linear_damping[1] + alloc.quadratic_damping[1] * abs(v_d)) * v_d + \
+            restoring[1] - alloc.stuck_wrench[1]
+        return fx, fy
+
+    def _yaw_moment(self, r_d: float, r: float) -> float:
+        alloc = self.allocation
+        return alloc.mass[2] * self.gains.yaw_rate_gain * (r_d - r) + \
+            (alloc.linear_damping[2] + alloc.quadratic_damping[2] * abs(r_d)) * r_d
+
+    def spec(self) -> 'FeedbackSpec':
+        """Return the batched rollout's description of this strategy."""
+        return FeedbackSpec('reallocation', self.goal_xyz, self.z_ref, self.gains)
+
+
+class TrackingFeedback(_Law):
+    """
+    The tracking strategy: follow a plan's predicted states with its commands as feedforward.
+
+    reference_states: (K + 1, state size), the plan's noiseless prediction (RecoveryPlan.
+    predicted_states); feedforward: (K, n), its commands (RecoveryPlan.setpoints); dt: the
+    plan's step, s. At t s after take-over the law tracks step k = floor(t / dt); from t = K dt
+    on, the re-allocation law holds final_hold: 'goal' (goal_xyz) or 'plan_end' (the plan's last
+    predicted (x, y)). State: that of the re-allocation law after the horizon; reset() clears it.
+    """
+
+    kind = 'tracking'
+
+    def __init__(self, vehicle: VehicleConfig, faults: FaultState, reference_states: np.ndarray,
+                 feedforward: np.ndarray, dt: float, goal_xyz, z_ref: float,
+                 gains: FeedbackGains | None = None, final_hold: str = 'goal') -> None:
+        super().__init__(vehicle, faults, goal_xyz, z_ref, gains)
+        reference, feed = _check_plan(vehicle, reference_states, feedforward, batched=False)
+        self.reference_states = reference
+        self.feedforward = feed
+        self.dt = _number(dt, 'dt')
+        if final_hold not in FINAL_HOLDS:
+            raise ValueError(f'final_hold: expected one of {FINAL_HOLDS}, got {final_hold!r}')
+        self.final_hold = final_hold
+        hold_goal = self.goal_xyz if final_hold == 'goal' else \
+            (float(reference[-1, 0]), float(reference[-1, 1]), self.goal_xyz[2])
+        self.hold = ReallocationFeedback(vehicle, faults, hold_goal, z_ref, self.gains)
+        alloc = self.allocation
+        columns = list(alloc.columns)
+        # Feedforward as healthy-equivalent thrust of the columns, per step.
+        self._feedforward_thrust = np.array([alloc.thrust(row[columns]) for row in feed]) \
+            .reshape(len(feed), len(columns))
+
+    @property
+    def steps(self) -> int:
+        """Return K, the plan's number of steps."""
+        return self.feedforward.shape[0]
+
+    def reset(self) -> None:
+        """Forget the state of the law that holds after the horizon."""
+        self.hold.reset()
+
+    def step_index(self, t: float) -> int:
+        """Return the plan step tracked at t s after take-over (K and beyond: holding)."""
+        return int(math.floor(t / self.dt + _INDEX_EPSILON))
+
+    def command(self, t: float, state: np.ndarray) -> np.ndarray:
+        """Return the n thruster commands at t s after take-over, from a state vector."""
+        state = self._check(t, state)
+        k = self.step_index(t)
+        if k >= self.steps:
+            return self.hold.command(t, state)
+        return self._output(state, self._thrust(k, state))
+
+    def _thrust(self, k: int, state: np.ndarray) -> np.ndarray:
+        alloc = self.allocation
+        g = self.gains
+        base = self._feedforward_thrust[k]
+        if alloc.mode == MODE_NONE:
+            return base
+        reference = self.reference_states[k]
+        c, s = _heading(state)
+        ref_c, ref_s = _heading(reference)
+        velocity = rollout.horizontal_velocity(state)
+        ref_velocity = rollout.horizontal_velocity(reference)
+        # World acceleration of the position loop, then in body axes.
+        ax = g.velocity_gain * (g.position_gain * (reference[0] - state[0]) +
+                                ref_velocity[0] - velocity[0])
+        ay = g.velocity_gain * (g.position_gain * (reference[1] - state[1]) +
+                                ref_velocity[1] - velocity[1])
+        a_u = c * ax + s * ay
+        a_v = -s * ax + c * ay
+        tau_n = alloc.mass[2] * g.yaw_rate_gain * (
+            g.heading_gain * _heading_error(ref_c, ref_s, c, s) + reference[12] - state[12])
+        if alloc.mode == MODE_FULL:
+            first = alloc.position_map @ np.array([alloc.mass[0] * a_u, alloc.mass[1] * a_v])
+            return alloc.combine(base, first, alloc.heading_map * tau_n)
+        d0, d1 = alloc.direction
+        tau_d = alloc.along_mass * (d0 * a_u + d1 * a_v)
+        return alloc.combine(base, alloc.heading_map * tau_n, alloc.along_map * tau_d)
+
+    def spec(self) -> 'FeedbackSpec':
+        """Return the batched rollout's description of this strategy (one plan)."""
+        return FeedbackSpec('tracking', self.goal_xyz, self.z_ref, self.gains,
+                            reference_states=self.reference_states[None],
+                            feedforward=self.feedforward[None], dt=self.dt,
+                            final_hold=self.final_hold)
+
+
+def _check_plan(vehicle: VehicleConfig, reference_states, feedforward, batched: bool) -> tuple:
+    n = vehicle.thruster_count
+    size = dynamics.state_size(n)
+    reference = np.array(reference_states, dtype=float)
+    feed = np.array(feedforward, dtype=float)
+    lead = 1 if batched else 0
+    if reference.ndim != 2 + lead or reference.shape[-1] != size or reference.shape[-2] < 2 \
+            or not np.all(np.isfinite(reference)):
+        shape = '(S, K + 1, ' if batched else '(K + 1, '
+        raise ValueError(f'reference_states: expected {shape}{size}) finite numbers, K >= 1, '
+                         f'got shape {reference.shape}')
+    steps = reference.shape[-2] - 1
+    expected = reference.shape[:lead] + (steps, n)
+    if feed.shape != expected or not np.all(np.isfinite(feed)):
+        raise ValueError(f'feedforward: expected shape {expected} (K = {steps} steps of the '
+                         f'reference, {n} thrusters), finite, got {feed.shape}')
+    reference.setflags(write=False)
+    feed.setflags(write=False)
+    return reference, feed
+
+
+@dataclass(frozen=True, eq=False)
+class FeedbackSpec:
+    """
+    A feedback strategy for the batched rollout; the model and faults are the setup's.
+
+    kind: 'reallocation' or 'tracking'. For tracking, reference_states (S, K + 1, state size)
+    and feedforward (S, K, n): one plan per run (S = 1: every run tracks the same plan), dt the
+    plan's step. spec.controller(vehicle, faults, run) builds the scalar law of one run.
+    """
+
+    kind: str
+    goal_xyz: tuple
+    z_ref: float
+    gains: FeedbackGains = field(default_factory=FeedbackGains)
+    reference_states: np.ndarray | None = None
+    feedforward: np.ndarray | None = None
+    dt: float | None = None
+    final_hold: str = 'goal'
+
+    def __post_init__(self) -> None:
+        """Validate the kind and, for tracking, the plans."""
+        if self.kind not in KINDS:
+            raise ValueError(f'kind: expected one of {KINDS}, got {self.kind!r}')
+        if not isinstance(self.gains, FeedbackGains):
+            raise ValueError(f'gains: expected FeedbackGains, got {type(self.gains).__name__}')
+        goal = np.asarray(self.goal_xyz, dtype=float)
+        if goal.shape != (3,) or not np.all(np.isfinite(goal)):
+            raise ValueError(f'goal_xyz: expected 3 finite numbers, got {self.goal_xyz!r}')
+        object.__setattr__(self, 'goal_xyz', tuple(float(x) for x in goal))
+        object.__setattr__(self, 'z_ref', _number(self.z_ref, 'z_ref', minimum=-math.inf))
+        if self.final_hold not in FINAL_HOLDS:
+            raise ValueError(f'final_hold: expected one of {FINAL_HOLDS}, got '
+                             f'{self.final_hold!r}')
+        if self.kind == 'tracking':
+            if self.reference_states is None or self.feedforward is None or self.dt is None:
+                raise ValueError('tracking needs reference_states, feedforward and dt')
+            reference = np.asarray(self.reference_states)
+            if reference.ndim != 3 or np.asarray(self.feedforward).ndim != 3:
+                raise ValueError('tracking spec: reference_states (S, K + 1, size) and '
+                                 'feedforward (S, K, n), with a leading run axis')
+            object.__setattr__(self, 'dt', _number(self.dt, 'dt'))
+        elif self.reference_states is not None or self.feedforward is not None:
+            raise ValueError('reallocation takes no reference_states nor feedforward')
+
+    @property
+    def runs(self) -> int:
+        """Return the number of plans (1 for re-allocation: every run flies the same law)."""
+        return 1 if self.reference_states is None else int(self.reference_states.shape[0])
+
+    def controller(self, vehicle: VehicleConfig, faults: FaultState,
+                   run: int = 0) -> 'ReallocationFeedback | TrackingFeedback':
+        """Return the scalar law of one run (its plan for tracking)."""
+        if self.kind == 'reallocation':
+            return ReallocationFeedback(vehicle, faults, self.goal_xyz, self.z_ref, self.gains)
+        plan = run if self.runs > 1 else 0
+        return TrackingFeedback(vehicle, faults, self.reference_states[plan],
+                                self.feedforward[plan], self.dt, self.goal_xyz, self.z_ref,
+                                self.gains, self.final_hold)
+
+
+def _perturbed_step(setup, perturbation, run: int):
+    """Return step(state, command) of one run of the (possibly perturbed) model."""
+    if perturbation is None:
+        return lambda state, command: rollout.simulate_step(setup.vehicle, setup.faults, state,
+                                                            command, setup.dt)
+    raise ValueError('perturbation: not supported yet')
+
+
+def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = None,
+                               perturbation=None) -> rollout.RolloutResult:
+    """
+    Fly one feedback strategy with a plain loop over rollout.simulate_step: the oracle.
+
+    setup: rollout.RolloutSetup (its start, target, horizon, dt, tolerance and cost weights;
+    its driven thrusters and basis are not used). controller: ReallocationFeedback or
+    TrackingFeedback, reset first. noise: optional (K, n) command noise, added before
+    saturation. Cost and time to target as rollout.reference_rollout (eq. 2).
+    """
+    n = setup.vehicle.thruster_count
+    steps = setup.steps
+    if noise is not None:
+        noise = np.asarray(noise, dtype=float)
+        if noise.shape != (steps, n):
+            raise ValueError(f'noise: expected ({steps}, {n}), got {noise.shape}')
+    step = _perturbed_step(setup, perturbation, 0)
+    controller.reset()
+    target = np.array(setup.target)
+    state = np.array(setup.start)
+    states = [state]
+    applied = []
+    cost = 0.0
+    time_to_target = math.inf
+    for k in range(steps):
+        distance = float(np.linalg.norm(state[:2] - target))
+        if distance <= setup.tolerance and math.isinf(time_to_target):
+            time_to_target = k * setup.dt
+        cost += distance * setup.dt
+        command = controller.command(k * setup.dt, state)
+        if noise is not None:
+            command = command + noise[k]
+        applied.append(rollout.saturate(setup.vehicle, setup.faults, command))
+        state = step(state, command)
+        states.append(state)
+    if np.linalg.norm(state[:2] - target) <= setup.tolerance and math.isinf(time_to_target):
+        time_to_target = steps * setup.dt
+    cost += setup.velocity_weight * float(np.linalg.norm(
+        rollout.horizontal_velocity(state) - np.array(setup.target_velocity)))
+    return rollout.RolloutResult(cost=np.float64(cost), time_to_target=np.float64(time_to_target),
+                                 final_state=state, states=np.array(states),
+                                 commands=np.array(applied))
