@@ -28,18 +28,19 @@ import re
 import subprocess
 
 from auv_fault_recovery import demo
-from auv_fault_recovery import demo_report
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
 from auv_fault_recovery.core.rollout import command_noise, initial_state, RolloutSetup
 from auv_fault_recovery.core.search import SearchSettings
 from auv_fault_recovery.core.vehicle import load_default_vehicle
+from auv_fault_recovery.demo import analysis, comparison, figures, mission, processes, \
+    report_files, scenario, summary
 import numpy as np
 import pytest
 from repo_paths import console_script
 
 RESULT = re.compile(r'^RESULT reached=(true|false) final_error_m=(\S+) detect_s=(\S+) '
-                    r'plan_s=(\S+) selected=(\S+)$')
+                    r'plan_s=(\S+) selected=(\S+) isolated=(true|false)$')
 DEMO_TIMEOUT_S = 900.0
 FIGURES = ('fig3_final_positions.png', 'fig4_paths.png', 'fig5_commands.png',
            'closed_loop.png', 'comparison.png')
@@ -58,11 +59,11 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert lines, log
     match = RESULT.match(lines[-1])
     assert match, log
-    reached, final_error, detect_s, plan_s, selected = match.groups()
+    reached, final_error, detect_s, plan_s, selected, isolated = match.groups()
     assert process.returncode == 0, log
-    assert reached == 'true', log
-    assert float(final_error) <= demo.REACH_TOLERANCE_M
-    assert 0.0 < float(detect_s) < demo.DETECT_TIMEOUT_S
+    assert reached == 'true' and isolated == 'true', log
+    assert float(final_error) <= analysis.REACH_TOLERANCE_M
+    assert 0.0 < float(detect_s) < mission.DETECT_TIMEOUT_S
     assert float(plan_s) > 0.0
 
     # The progress went through the phases in order (plain lines: stdout is not a TTY).
@@ -82,17 +83,22 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert results['mock_parameters']['command_noise_std'] > 0.0
     assert results['recomputed_candidates']['max_deviation_from_plan_table'] <= 1e-9
     rows = results['comparison']['rows']
-    assert [row['key'] for row in rows] == ['a', 'b', 'c', 'd']
-    assert [row['name'] for row in rows] == [name for _, name, _ in demo_report.METHODS]
-    for row in rows:
+    assert [row['key'] for row in rows] == ['a', 'b', 'c', 'd', 'e']
+    assert [row['name'] for row in rows] == [name for _, name, _ in comparison.METHODS]
+    for row in rows[:4]:
         assert row['runs'] == results['recovery_parameters']['noise_runs']
         assert 0.0 <= row['final_error_mean_m'] <= row['final_error_p95_m'] <= \
             row['final_error_max_m']
         assert 0.0 <= row['share_within_tolerance'] <= row['share_within_near'] <= 1.0
         assert 0.0 <= row['time_to_near_mean_s'] <= results['comparison']['horizon_s']
     assert rows[3]['rank'] == int(selected)
+    # (e) is the run itself: its final error is the RESULT line's.
+    assert rows[4]['runs'] == 1
+    assert rows[4]['final_error_mean_m'] == pytest.approx(float(final_error), abs=5e-4)
+    assert results['comparison']['conditions']['command_noise_std'] == \
+        results['mock_parameters']['command_noise_std']
     with open(output / 'comparison.csv') as handle:
-        assert [row['key'] for row in csv.DictReader(handle)] == ['a', 'b', 'c', 'd']
+        assert [row['key'] for row in csv.DictReader(handle)] == ['a', 'b', 'c', 'd', 'e']
 
 
 # Report helpers, without ROS -----------------------------------------------------------
@@ -108,8 +114,8 @@ def _straight_paths(final_distances, steps: int = 10) -> np.ndarray:
 
 def test_outcome_metrics_of_known_paths() -> None:
     distances = [0.01, 0.1, 0.3, 0.5]
-    metrics = demo_report.outcome_metrics(_straight_paths(distances), (1.0, 0.0),
-                                          tolerance=0.02, near=0.2, dt=0.5)
+    metrics = comparison.outcome_metrics(_straight_paths(distances), (1.0, 0.0),
+                                         tolerance=0.02, near=0.2, dt=0.5)
     assert metrics['runs'] == 4
     assert metrics['final_error_mean_m'] == pytest.approx(np.mean(distances))
     assert metrics['final_error_p95_m'] == pytest.approx(np.percentile(distances, 95))
@@ -125,16 +131,16 @@ def test_outcome_metrics_of_known_paths() -> None:
         first.append(np.argmax(1.0 - x <= 0.2) * 0.5)
     assert metrics['time_to_near_mean_s'] == pytest.approx(np.mean(first + [horizon] * 2))
     with pytest.raises(ValueError):
-        demo_report.outcome_metrics(np.zeros((3, 5)), (1.0, 0.0), 0.02, 0.2, 0.1)
+        comparison.outcome_metrics(np.zeros((3, 5)), (1.0, 0.0), 0.02, 0.2, 0.1)
 
 
 def test_tables_print_every_row_and_dash_for_missing() -> None:
     rows = [{'label': 'first', 'value': 1.5}, {'label': 'second', 'value': math.nan}]
     columns = (('name', 'label', ''), ('value', 'value', '.2f'))
-    text = demo_report.format_table(rows, columns).splitlines()
+    text = summary.format_table(rows, columns).splitlines()
     assert len(text) == 4 and 'name' in text[0] and '1.50' in text[2]
     assert text[3].split()[-1] == '-'
-    markdown = demo_report.markdown_table(rows, columns).splitlines()
+    markdown = summary.markdown_table(rows, columns).splitlines()
     assert markdown[0] == '| name | value |' and markdown[2] == '| first | 1.50 |'
     assert markdown[3] == '| second | - |'
 
@@ -142,10 +148,10 @@ def test_tables_print_every_row_and_dash_for_missing() -> None:
 def test_covariance_ellipse_is_the_95_percent_contour() -> None:
     covariance = np.array([[0.04, 0.01], [0.01, 0.02]])
     mean = np.array([3.0, -1.0])
-    points = demo_report.covariance_ellipse(mean, covariance)
+    points = figures.covariance_ellipse(mean, covariance)
     offsets = points - mean
     quadratic = np.einsum('ij,jk,ik->i', offsets, np.linalg.inv(covariance), offsets)
-    assert np.allclose(quadratic, demo_report.CHI2_95_2DOF)
+    assert np.allclose(quadratic, figures.CHI2_95_2DOF)
 
 
 def test_recovery_plan_is_the_first_after_the_last_fault_change() -> None:
@@ -154,17 +160,17 @@ def test_recovery_plan_is_the_first_after_the_last_fault_change() -> None:
     record = {'faults': [(0.0, 1.0, healthy), (5.0, 2.0, dead), (6.0, 2.5, dead)],
               'plans': [(4.0, 1.5, {'id': 'stale'}), (7.0, 3.0, {'id': 'first'}),
                         (9.0, 4.0, {'id': 'replan'})]}
-    assert demo_report.recovery_plan(record)[2]['id'] == 'first'
-    assert demo_report.recovery_plan({'faults': record['faults'], 'plans': []}) is None
+    assert analysis.recovery_plan(record)[2]['id'] == 'first'
+    assert analysis.recovery_plan({'faults': record['faults'], 'plans': []}) is None
 
 
 def test_result_line_format() -> None:
-    line = demo.result_line({'reached': True, 'final_error_m': 0.1234, 'detect_s': 0.2,
-                             'plan_s': 3.05, 'selected': 2})
+    line = summary.result_line({'reached': True, 'final_error_m': 0.1234, 'detect_s': 0.2,
+                                'plan_s': 3.05, 'selected': 2, 'isolated': True})
     assert line == 'RESULT reached=true final_error_m=0.123 detect_s=0.200 plan_s=3.050 ' \
-        'selected=2'
-    match = RESULT.match(demo.result_line({'reached': False, 'final_error_m': math.nan}))
-    assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none')
+        'selected=2 isolated=true'
+    match = RESULT.match(summary.result_line({'reached': False, 'final_error_m': math.nan}))
+    assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none', 'false')
 
 
 def test_a_usage_error_still_ends_with_the_result_line(capsys) -> None:
@@ -176,22 +182,22 @@ def test_a_usage_error_still_ends_with_the_result_line(capsys) -> None:
 
 def test_options_reach_the_nodes() -> None:
     names = VEHICLE.thruster_names
-    args = demo.parse_args(['--thruster', 'sway', '--alpha', '0.25', '--rtf', '2',
-                            '--noise', '0.03', '--recovery-param', 'n_top=3'], names)
+    args = scenario.parse_args(['--thruster', 'sway', '--alpha', '0.25', '--rtf', '2',
+                                '--noise', '0.03', '--recovery-param', 'n_top=3'], names)
     assert args.thruster_index == 4
-    arguments = demo.node_arguments(args)
+    arguments = scenario.node_arguments(args)
     assert arguments['recovery_node']['alpha'] == '0.25'
     assert arguments['recovery_node']['n_top'] == '3'
     assert arguments['recovery_node']['use_sim_time'] == 'true'
     assert arguments['mock_vehicle_node']['real_time_factor'] == '2.0'   # a double, not 2
     assert arguments['mock_vehicle_node']['command_noise_std'] == '0.03'
-    command = demo.node_command('recovery_node', arguments['recovery_node'])
+    command = processes.node_command('recovery_node', arguments['recovery_node'])
     assert '--ros-args' in command and '-p' in command and 'alpha:=0.25' in command
     bad_options = (['--alpha', '2'], ['--thruster', 'rudder'],
                    ['--fault', 'partial', '--fault-value', '1.5'])
     for bad in bad_options:
         with pytest.raises(SystemExit):
-            demo.parse_args(bad, names)
+            scenario.parse_args(bad, names)
 
 
 def _synthetic_run(tmp_path: Path) -> tuple:
@@ -209,8 +215,8 @@ def _synthetic_run(tmp_path: Path) -> tuple:
                'thrusters': list(VEHICLE.thruster_names), 'driven': list(setup.driven),
                'start_state': list(setup.start), 'setpoints': plan.setpoints.tolist(),
                **plan.summary()}
-    payload = json.loads(json.dumps(demo_report.to_jsonable(payload)))
-    odometry = [(t, 0.2 * t, 0.0, 5.0) for t in np.arange(0.0, 22.0, 0.5)]
+    payload = json.loads(json.dumps(report_files.to_jsonable(payload)))
+    odometry = [(t, 0.2 * t, 0.0, 5.0, 0.2, 0.0) for t in np.arange(0.0, 22.0, 0.5)]
     record = {
         'goal': [2.0, 0.0, 5.0], 'start': [0.0, 0.0, 5.0], 'mission_start_s': 0.0,
         'fault_injected_s': 10.0, 'fault_detected_s': 10.2, 'odometry': odometry,
@@ -222,25 +228,26 @@ def _synthetic_run(tmp_path: Path) -> tuple:
                                 'noise_runs': settings.noise_runs,
                                 'noise_std': settings.noise_std, 'seed': 1,
                                 'covariance_metric': 'product', 'vehicle_config': ''},
-        'mock_parameters': {'command_noise_std': 0.02, 'seed': 1}}
+        'mock_parameters': {'command_noise_std': 0.02, 'seed': 1},
+        'fault_request': {'fault_thruster': 0, 'fault_type': 'dead', 'fault_value': 0.0}}
     result = {'reached': True, 'plan_start_s': 12.0, 'plan_end_s': 22.0}
     return record, result, plan
 
 
 def test_report_from_a_plan_recomputes_the_node_table_and_compares(tmp_path: Path) -> None:
     record, result, plan = _synthetic_run(tmp_path)
-    analysis = demo_report.analyse_plan(record, jobs=1)
-    assert analysis.deviation <= 1e-12     # the recomputation is the planner's own runs
-    assert analysis.runs.table.selected_candidate.rank == plan.selected_rank
-    names = [row['name'] for row in analysis.rows]
-    assert names == [name for _, name, _ in demo_report.METHODS]
+    report = comparison.analyse_plan(record, jobs=1)
+    assert report.deviation <= 1e-12     # the recomputation is the planner's own runs
+    assert report.runs.table.selected_candidate.rank == plan.selected_rank
+    names = [row['name'] for row in report.rows]
+    assert names == [name for _, name, _ in comparison.METHODS[:4]]
     # (c) and (d) fly the same noise: when rank 1 is selected they are the same row.
-    noise = command_noise(analysis.setup, 4, 0.02, 1)
-    top = demo_report.policy_paths(analysis.setup, analysis.thetas[0], noise)
-    assert np.array_equal(top, analysis.paths['de_top1'])
-    assert analysis.paths['no_recovery'].shape == analysis.paths['reallocation'].shape == \
-        (4, analysis.setup.steps + 1, 2)
-    files = demo_report.write_report(tmp_path, record, result, {'seed': 1}, analysis)
+    noise = command_noise(report.setup, 4, 0.02, 1)
+    top = comparison.policy_paths(report.setup, report.thetas[0], noise)
+    assert np.array_equal(top, report.paths['de_top1'])
+    assert report.paths['no_recovery'].shape == report.paths['reallocation'].shape == \
+        (4, report.setup.steps + 1, 2)
+    files = report_files.write_report(tmp_path, record, result, {'seed': 1}, report)
     for name in FIGURES + ('results.json', 'comparison.csv', 'candidates.csv', 'plan.json',
                            'trajectory.csv'):
         assert name in files and (tmp_path / name).stat().st_size > 0, name
@@ -248,16 +255,123 @@ def test_report_from_a_plan_recomputes_the_node_table_and_compares(tmp_path: Pat
     assert [row['key'] for row in results['comparison']['rows']] == ['a', 'b', 'c', 'd']
     assert results['comparison']['noise_std'] == 0.02
     assert 'selected_rank' in results['plan'] and 'setpoints' not in results['plan']
-    reason = demo_report.selection_reason(analysis.plan, analysis.noiseless_errors,
-                                          analysis.near)
+    reason = summary.selection_reason(report.plan, report.noiseless_errors, report.near)
     assert f'rank {plan.selected_rank} of' in reason
 
 
 def test_reallocation_uses_processes_like_one(tmp_path: Path) -> None:
     record, _, _ = _synthetic_run(tmp_path)
-    analysis = demo_report.analyse_plan(record, comparison=False)
-    setup = analysis.setup.with_changes(horizon=2.0)
+    report = comparison.analyse_plan(record, comparison=False)
+    setup = report.setup.with_changes(horizon=2.0)
     noise = command_noise(setup, 4, 0.02, 3)
-    one = demo_report.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=1)
-    two = demo_report.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=2)
+    one = comparison.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=1)
+    two = comparison.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=2)
     assert np.array_equal(one, two)
+
+
+def _unisolated_record(final_x: float) -> dict:
+    """Return a run whose fault was never isolated: the vehicle drives to x = final_x."""
+    n = VEHICLE.thruster_count
+    times = np.arange(0.0, 70.0, 0.5)
+    odometry = [(t, min(0.2 * t, final_x), 0.0, 5.0, 0.0, 0.0) for t in times]
+    return {'goal': [5.0, 0.0, 5.0], 'fault_injected_s': 4.5, 'odometry': odometry,
+            'faults': [(0.0, 0.0, FaultState.healthy(n))], 'plans': [], 'statuses': [],
+            'modes': [], 'failure': None, 'unisolated_end_s': 64.5}
+
+
+def test_a_fault_that_is_never_isolated_is_flown_to_the_end() -> None:
+    result = analysis.analyse_run(_unisolated_record(final_x=4.9))
+    assert result['isolated'] is False and result['selected'] is None
+    assert result['mission_end_s'] == 64.5
+    assert result['final_error_m'] == pytest.approx(0.1)
+    assert result['reached'] is True
+    match = RESULT.match(summary.result_line(result))
+    assert match and match.group(1) == 'true' and match.group(6) == 'false'
+    missed = analysis.analyse_run(_unisolated_record(final_x=4.0))
+    assert missed['reached'] is False and missed['final_error_m'] == pytest.approx(1.0)
+    # Without the mission's end (a run cut short) there is no outcome to report.
+    cut = _unisolated_record(final_x=4.9)
+    del cut['unisolated_end_s']
+    assert analysis.analyse_run(cut)['reached'] is False
+    line, phase = mission.progress_text(20.0, 0.0, None, None, VEHICLE.thruster_names, 1.0,
+                                        60.0, not_isolated=True)
+    assert phase == 'not isolated' and 'not isolated' in line
+
+
+def test_the_run_as_flown_is_measured_from_its_odometry() -> None:
+    odometry = [(t, 0.1 * t, 0.0) for t in np.arange(0.0, 30.0, 0.5)]
+    metrics = analysis.flown_metrics(odometry, start_s=10.0, end_s=25.0, final_error_m=0.05,
+                                     target=(2.5, 0.0), tolerance=0.02, near=0.2, horizon=60.0)
+    assert metrics['runs'] == 1 and metrics['final_error_p95_m'] is None
+    # First sample within 0.2 m of x = 2.5: x = 2.3 at t = 23 s, 13 s after the start.
+    assert metrics['time_to_near_mean_s'] == pytest.approx(13.0)
+    assert metrics['share_within_near'] == 1.0 and metrics['share_within_tolerance'] == 0.0
+    never = analysis.flown_metrics(odometry, 10.0, 12.0, 2.3, (2.5, 0.0), 0.02, 0.2, 60.0)
+    assert never['time_to_near_mean_s'] == 60.0 and never['share_ever_near'] == 0.0
+    with pytest.raises(ValueError):
+        analysis.flown_metrics(odometry, 40.0, 50.0, 0.1, (2.5, 0.0), 0.02, 0.2, 60.0)
+
+
+def test_conditions_are_the_mock_vehicles_parameters_and_fault() -> None:
+    record = {'mock_parameters': {'damping_scale': 0.8, 'thrust_scale': 0.9,
+                                  'current_north': 0.01, 'current_east': 0.05,
+                                  'command_noise_std': 0.03},
+              'fault_request': {'fault_thruster': 1, 'fault_type': 'partial',
+                                'fault_value': 0.5}}
+    conditions = comparison.RunConditions.from_record(record, VEHICLE.thruster_count)
+    assert (conditions.damping_scale, conditions.thrust_scale) == (0.8, 0.9)
+    assert np.array_equal(conditions.current_ned, [0.01, 0.05, 0.0])
+    assert conditions.command_noise_std == 0.03
+    assert conditions.faults.kind(1) == 'partial' and conditions.faults.efficiency[1] == 0.5
+    nominal = comparison.RunConditions.from_record({}, VEHICLE.thruster_count)
+    assert nominal.current_ned is None and nominal.faults is None
+    with pytest.raises(ValueError):
+        comparison.RunConditions(damping_scale=0.0)
+
+
+@pytest.mark.ros
+def test_the_truth_vehicle_is_the_one_the_mock_vehicle_flies() -> None:
+    from auv_fault_recovery.mock_vehicle_node import truth_model
+    assert comparison.truth_vehicle(VEHICLE, 0.8, 0.7) == truth_model(VEHICLE, 0.8, 0.7)
+    assert comparison.truth_vehicle(VEHICLE, 1.0, 1.0) is VEHICLE
+
+
+def test_the_policy_loop_is_the_kernel_on_the_model(tmp_path: Path) -> None:
+    record, _, _ = _synthetic_run(tmp_path)
+    setup = comparison.analyse_plan(record, comparison=False).setup
+    theta = comparison.plan_thetas(_synthetic_run(tmp_path)[0]['plans'][0][2], setup)[0]
+    noise = command_noise(setup, 3, 0.02, 5)
+    loop = comparison._policy_paths(setup, theta, noise, setup.vehicle, setup.faults, None)
+    kernel = comparison.policy_paths(setup, theta, noise)
+    assert np.max(np.abs(loop - kernel)) <= 1e-9
+
+
+def test_the_comparison_flies_the_mock_vehicles_conditions(tmp_path: Path) -> None:
+    record, _, _ = _synthetic_run(tmp_path)
+    setup = comparison.analyse_plan(record, comparison=False).setup
+    theta = comparison.plan_thetas(record['plans'][0][2], setup)[0]
+    noise = command_noise(setup, 2, 0.02, 5)
+    still = comparison.policy_paths(setup, theta, noise)
+    current = comparison.RunConditions(current_east=0.05)
+    drifted = comparison.policy_paths(setup, theta, noise, current, jobs=1)
+    # An open-loop policy does not correct the drift: about the current times the horizon.
+    drift = drifted[:, -1, 1] - still[:, -1, 1]
+    assert np.all(drift > 0.25 * 0.05 * setup.horizon)
+    weaker = comparison.RunConditions(damping_scale=1.0, thrust_scale=0.5)
+    slow = comparison.nominal_paths(setup, 5.0, noise, reallocate=True, conditions=weaker)
+    fast = comparison.nominal_paths(setup, 5.0, noise, reallocate=True)
+    travelled = np.linalg.norm(slow[:, -1] - slow[:, 0], axis=1)
+    assert np.all(travelled < np.linalg.norm(fast[:, -1] - fast[:, 0], axis=1))
+
+
+def test_the_comparison_adds_the_run_as_flown(tmp_path: Path) -> None:
+    record, _, _ = _synthetic_run(tmp_path)
+    record['statuses'].append((22.0, 3.0, {'state': 'done'}))
+    result = analysis.analyse_run(record)
+    report = comparison.analyse_plan(record, result, jobs=1)
+    assert [row['key'] for row in report.rows] == ['a', 'b', 'c', 'd', 'e']
+    flown = report.rows[4]
+    assert flown['runs'] == 1 and flown['final_error_mean_m'] == result['final_error_m']
+    assert report.paths['as_flown'].shape[0] == 1
+    # Row (f) is left out by default (mpc_runs = 0), and the report says why.
+    assert any(note.startswith('(f) NMPC') for note in report.notes)

@@ -1,0 +1,568 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The demo's comparison: the plan's candidates re-run, and five ways to fly the recovery.
+
+ROS-free: everything here works from the `recovery/plan` JSON, the parameters of the nodes (read
+from their parameter services) and the odometry the demo recorded, with the core simulation.
+
+Noisy runs of the candidates (Figs. 3 and 4): the plan's start state and candidate parameters on
+the recovery node's own model (nominal vehicle, the faults it was told), re-simulated M times
+with core.rollout.command_noise(setup, M, sigma, seed) at the node's noise_std and seed, i.e.
+exactly the runs the node scored (recompute_candidates checks that its table comes out the
+same).
+
+Comparison: the same M noisy runs from the plan's start state (the state the planning model
+predicts for the moment the plan starts), over the plan's horizon T at its step dt, flown under
+the conditions the mock vehicle really had (RunConditions, read from its parameters): its model
+mismatch (damping_scale on the linear and quadratic damping, thrust_scale on every thruster's
+maximum thrust, as mock_vehicle_node.truth_model), its constant current (current_north,
+current_east) and its command noise (command_noise_std, drawn like the node's noise with the
+node's seed), with the fault the demo injected. Each controller computes its commands on the
+onboard model (nominal vehicle, the faults the monitor reported); the physics is the truth.
+  (a) no recovery: NominalController with every thruster assumed usable, while the failed one
+      gives no thrust (the nominal controller keeps commanding it);
+  (b) re-allocation: NominalController.for_faults, the failed thruster's column removed from the
+      allocation (pseudo-inverse over the remaining thrusters), same guidance and gains;
+  (c) the top-1 DE policy by noiseless cost (candidate rank 1), open loop;
+  (d) the covariance-selected policy (the rank the node selected), open loop;
+  (e) the recovery as it flew: the mock vehicle's odometry from the plan start to the end of
+      the recovery (replans included), one run (n = 1), no percentile;
+  (f) NMPC under the same conditions (core/mpc.py, NmpcController, #16), synchronous, on the
+      nominal model with the reported faults, through the first --mpc-runs of the same noise
+      sequences (0 by default: a run costs about 30 s of CPU here, measured); the analysis
+      says so when it is left out or core/mpc.py is absent.
+(a) and (b) are closed-loop (10 Hz at dt = 0.1 s, on the true state: no sensor noise); (c) and
+(d) open-loop time-dependent policies with the depth hold, as the recovery node flies its first
+plan. Metrics per method over its runs: final distance to the target at T (mean, 95th
+percentile with linear interpolation), the share of runs ending within epsilon and within the
+near radius (0.2 m), and the time to target: the first time within the near radius, a run that
+never gets there counting T (as eq. 5 counts the horizon for the epsilon radius).
+"""
+
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+import importlib.util
+import math
+import multiprocessing
+from typing import Any, Sequence
+
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.nominal_control import NominalController
+from auv_fault_recovery.core.robustness import COVARIANCE_METRICS, score_candidates
+from auv_fault_recovery.core.rollout import batched_rollout, command_noise, \
+    depth_hold_command, ROLE_DEPTH_HOLD, RolloutSetup, simulate_step
+from auv_fault_recovery.core.vehicle import VehicleConfig
+from auv_fault_recovery.demo.analysis import flown_metrics, recovery_plan
+import numpy as np
+
+METHODS = (
+    ('a', 'no_recovery', '(a) no recovery (nominal controller, all thrusters)'),
+    ('b', 'reallocation', '(b) re-allocation (failed column removed)'),
+    ('c', 'de_top1', '(c) DE top-1 by noiseless cost'),
+    ('d', 'covariance_selected', '(d) covariance-selected policy'),
+    ('e', 'as_flown', '(e) the recovery as flown (n = 1)'),
+)
+MPC_METHOD = ('f', 'mpc', '(f) NMPC (core/mpc.py), closed loop')
+MPC_MISSING = '(f) NMPC: core/mpc.py (NmpcController, #16) is not in this tree yet; no row'
+
+
+def truth_vehicle(vehicle: VehicleConfig, damping_scale: float,
+                  thrust_scale: float) -> VehicleConfig:
+    """
+    Return the vehicle the mock vehicle simulates: damping and maximum thrust scaled.
+
+    core.uncertainty.perturbed_vehicle where it exists (the planner's mismatch model), else the
+    same scaling here (mock_vehicle_node.truth_model: linear and quadratic damping times
+    damping_scale, every max_thrust times thrust_scale).
+    """
+    if damping_scale == 1.0 and thrust_scale == 1.0:
+        return vehicle
+    try:
+        from auv_fault_recovery.core.uncertainty import perturbed_vehicle
+    except ImportError:
+        from dataclasses import replace
+        return replace(
+            vehicle,
+            linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
+            quadratic_damping=tuple(d * damping_scale for d in vehicle.quadratic_damping),
+            thrusters=tuple(replace(t, max_thrust=t.max_thrust * thrust_scale)
+                            for t in vehicle.thrusters))
+    return perturbed_vehicle(vehicle, damping_scale=damping_scale, thrust_scale=thrust_scale,
+                             added_mass_scale=1.0)
+
+
+@dataclass(frozen=True)
+class RunConditions:
+    """What the mock vehicle really had: model mismatch, current, command noise, the fault."""
+
+    damping_scale: float = 1.0
+    thrust_scale: float = 1.0
+    current_north: float = 0.0          # m/s
+    current_east: float = 0.0           # m/s
+    command_noise_std: float = 0.0      # on the normalised commands
+    faults: FaultState | None = None    # the injected fault; None: the one the monitor reported
+
+    def __post_init__(self) -> None:
+        """Validate: positive finite scales, finite current, noise >= 0."""
+        for name in ('damping_scale', 'thrust_scale'):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be > 0, got {value!r}')
+        for name in ('current_north', 'current_east'):
+            if not math.isfinite(float(getattr(self, name))):
+                raise ValueError(f'{name} must be finite')
+        if not (math.isfinite(self.command_noise_std) and self.command_noise_std >= 0.0):
+            raise ValueError(f'command_noise_std must be >= 0, got {self.command_noise_std!r}')
+
+    @classmethod
+    def from_record(cls, record: dict, thruster_count: int) -> 'RunConditions':
+        """Return the conditions of a run: the mock's parameters and the fault request."""
+        mock = record.get('mock_parameters', {})
+        request = record.get('fault_request')
+        faults = None
+        if request is not None and request.get('fault_type') not in (None, 'none'):
+            kind = request['fault_type']
+            value = float(request.get('fault_value', 0.0))
+            faults = FaultState.healthy(thruster_count).with_fault(
+                int(request['fault_thruster']), kind=kind,
+                value=value if kind in ('partial', 'stuck') else None)
+        return cls(damping_scale=float(mock.get('damping_scale', 1.0)),
+                   thrust_scale=float(mock.get('thrust_scale', 1.0)),
+                   current_north=float(mock.get('current_north', 0.0)),
+                   current_east=float(mock.get('current_east', 0.0)),
+                   command_noise_std=float(mock.get('command_noise_std', 0.0)), faults=faults)
+
+    @property
+    def current_ned(self) -> np.ndarray | None:
+        """Return the current (north, east, down) in m/s, None when there is none."""
+        current = np.array([self.current_north, self.current_east, 0.0])
+        return current if np.any(current) else None
+
+    def true_faults(self, believed: FaultState) -> FaultState:
+        """Return the faults of the physics: the injected one, else the believed one."""
+        return believed if self.faults is None else self.faults
+
+    def describe(self) -> str:
+        """Return the conditions in a few words, for the comparison's title."""
+        return (f'damping x {self.damping_scale:g}, thrust x {self.thrust_scale:g}, current '
+                f'({self.current_north:g}, {self.current_east:g}) m/s N/E, command noise '
+                f'sigma {self.command_noise_std:g}')
+
+    def as_dict(self) -> dict:
+        """Return the conditions as JSON-friendly numbers."""
+        return {'damping_scale': self.damping_scale, 'thrust_scale': self.thrust_scale,
+                'current_north': self.current_north, 'current_east': self.current_east,
+                'command_noise_std': self.command_noise_std,
+                'faults': None if self.faults is None else
+                [self.faults.kind(i) for i in range(self.faults.thruster_count)]}
+
+
+@dataclass(frozen=True)
+class CandidateRuns:
+    """Noiseless and noisy runs of the plan's candidates, candidates in noiseless rank order."""
+
+    noiseless_paths: np.ndarray      # (n, K + 1, 2)
+    noisy_paths: np.ndarray          # (n, M, K + 1, 2)
+    final_positions: np.ndarray      # (n, M, 2)
+    time_to_target: np.ndarray       # (n, M), inf where never within epsilon
+    table: Any                       # core.robustness.RobustnessTable of the recomputation
+
+
+def plan_setup(plan: dict, vehicle: VehicleConfig, faults: FaultState,
+               velocity_weight: float, tolerance: float) -> RolloutSetup:
+    """Return the RolloutSetup a `recovery/plan` message was computed for."""
+    for key in ('start_state', 'target', 'horizon_s', 'dt_s', 'fourier_order', 'driven'):
+        if key not in plan:
+            raise ValueError(f'the plan has no {key!r}')
+    return RolloutSetup(vehicle, faults, tuple(plan['start_state']), tuple(plan['target']),
+                        horizon=float(plan['horizon_s']), dt=float(plan['dt_s']),
+                        velocity_weight=float(velocity_weight), tolerance=float(tolerance),
+                        basis_order=int(plan['fourier_order']),
+                        driven=tuple(int(j) for j in plan['driven']),
+                        basis_horizon=plan.get('basis_horizon_s'),
+                        basis_offset=float(plan.get('basis_offset_s', 0.0)))
+
+
+def plan_thetas(plan: dict, setup: RolloutSetup) -> np.ndarray:
+    """Return the candidates' parameters (n, P) of a plan, in noiseless rank order."""
+    thetas = np.asarray(plan.get('candidate_thetas', []), dtype=float)
+    if thetas.ndim != 2 or thetas.shape[0] < 1 or thetas.shape[1] != setup.parameter_count:
+        raise ValueError(f'candidate_thetas must be (n, {setup.parameter_count}), got '
+                         f'{thetas.shape}')
+    return thetas
+
+
+def recompute_candidates(setup: RolloutSetup, thetas: np.ndarray, runs: int, sigma: float,
+                         seed: int, alpha: float, metric: str = 'product',
+                         near: float = 0.2) -> CandidateRuns:
+    """
+    Re-run every candidate noiseless and M times noisy, as the planner does; score them.
+
+    As in core.planner.plan_recovery: the same noise sequences for every candidate, and only
+    candidates whose noiseless run ends within `near` may be selected (all when none does).
+    """
+    if metric not in COVARIANCE_METRICS:
+        raise ValueError(f'covariance metric must be one of {COVARIANCE_METRICS}')
+    n = thetas.shape[0]
+    clean = batched_rollout(setup, thetas, record=True)
+    noise = command_noise(setup, runs, sigma, seed)
+    noisy = batched_rollout(setup, np.repeat(thetas, runs, axis=0),
+                            np.tile(noise, (n, 1, 1)), record=True)
+    finals = noisy.final_state[:, :2].reshape(n, runs, 2)
+    times = noisy.time_to_target.reshape(n, runs)
+    target = np.array(setup.target)
+    eligible = np.linalg.norm(clean.final_state[:, :2] - target, axis=1) <= near
+    table = score_candidates(finals, times, target, setup.horizon, setup.tolerance, alpha,
+                             costs=clean.cost, metric=metric, near=near, eligible=eligible)
+    return CandidateRuns(noiseless_paths=clean.states[:, :, :2],
+                         noisy_paths=noisy.states[:, :, :2].reshape(n, runs, -1, 2),
+                         final_positions=finals, time_to_target=times, table=table)
+
+
+def table_deviation(plan_rows: Sequence[dict], table: Any) -> float:
+    """Return the largest difference between the plan's and a recomputed candidate table."""
+    columns = ('mean_final_error', 'share_within_tolerance', 'share_within_near',
+               'mean_time_to_target', 'score')
+    recomputed = [c.as_row() for c in table.candidates]
+    if len(recomputed) != len(plan_rows):
+        return math.inf
+    return max((abs(float(a[k]) - float(b[k])) for a, b in zip(plan_rows, recomputed)
+                for k in columns), default=0.0)
+
+
+def _parallel(function, chunks: Sequence[tuple], jobs: int) -> np.ndarray:
+    """Return function(*chunk) of every chunk, concatenated; jobs > 1: spawned processes."""
+    if jobs <= 1 or len(chunks) <= 1:
+        return np.concatenate([function(*chunk) for chunk in chunks])
+    context = multiprocessing.get_context('spawn')   # never fork a process running DDS
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        futures = [pool.submit(function, *chunk) for chunk in chunks]
+        return np.concatenate([f.result() for f in futures])
+
+
+def _split(noise: np.ndarray, jobs: int) -> list:
+    jobs = max(1, min(int(jobs), noise.shape[0]))
+    return np.array_split(noise, jobs)
+
+
+def _nominal_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultState,
+                   start: np.ndarray, goal: np.ndarray, noise: np.ndarray, dt: float,
+                   usable_faults: FaultState | None,
+                   current_ned: np.ndarray | None) -> np.ndarray:
+    """Fly the nominal controller through each noise sequence; return (M, K + 1, 2) paths."""
+    if usable_faults is None:
+        controller = NominalController(model)
+    else:
+        controller = NominalController.for_faults(model, usable_faults)
+    runs, steps, _ = noise.shape
+    paths = np.empty((runs, steps + 1, 2))
+    for m in range(runs):
+        controller.reset()
+        state = np.array(start, dtype=float)
+        paths[m, 0] = state[:2]
+        for k in range(steps):
+            state = simulate_step(truth, faults, state,
+                                  controller.command(state, goal) + noise[m, k], dt,
+                                  current_ned=current_ned)
+            paths[m, k + 1] = state[:2]
+    return paths
+
+
+def nominal_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallocate: bool,
+                  jobs: int = 1, conditions: RunConditions | None = None) -> np.ndarray:
+    """
+    Return the (M, K + 1, 2) paths of the nominal controller through M noise sequences.
+
+    reallocate: False is baseline (a), every thruster in the allocation; True is (b), the
+    allocation over the thrusters the reported faults leave controllable. The controller works
+    on the setup's model; the physics has the conditions' truth vehicle, fault and current
+    (the setup's own model and faults when conditions is None). jobs > 1 splits the runs over
+    spawned processes (the loop is pure Python).
+    """
+    conditions = conditions or RunConditions()
+    truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
+    start = np.array(setup.start)
+    goal = np.array([setup.target[0], setup.target[1], float(goal_z)])
+    usable = setup.faults if reallocate else None
+    faults = conditions.true_faults(setup.faults)
+    return _parallel(_nominal_paths,
+                     [(setup.vehicle, truth, faults, start, goal, chunk, setup.dt, usable,
+                       conditions.current_ned) for chunk in _split(noise, jobs)], jobs)
+
+
+def _policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
+                  truth: VehicleConfig, faults: FaultState,
+                  current_ned: np.ndarray | None) -> np.ndarray:
+    """Fly one open-loop policy (setup's commands) on another physics; (M, K + 1, 2) paths."""
+    driven = list(setup.driven)
+    driven_commands = setup.policy_commands(theta, setup.step_times())     # (K, driven)
+    hold = [j for j, role in enumerate(setup.roles) if role == ROLE_DEPTH_HOLD]
+    runs, steps, n = noise.shape
+    paths = np.empty((runs, steps + 1, 2))
+    for m in range(runs):
+        state = np.array(setup.start, dtype=float)
+        paths[m, 0] = state[:2]
+        for k in range(steps):
+            command = np.zeros(n)
+            command[driven] = driven_commands[k]
+            for j in hold:
+                command[j] = depth_hold_command(setup, state, j)
+            state = simulate_step(truth, faults, state, command + noise[m, k], setup.dt,
+                                  current_ned=current_ned)
+            paths[m, k + 1] = state[:2]
+    return paths
+
+
+def policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
+                 conditions: RunConditions | None = None, jobs: int = 1) -> np.ndarray:
+    """
+    Return the (M, K + 1, 2) paths of one open-loop policy through M noise sequences.
+
+    On the setup's own model (conditions None, or conditions that are the model's) the batched
+    kernel flies them; otherwise a plain loop with the policy's commands (and the depth hold)
+    computed on the setup's model and the physics of the conditions.
+    """
+    conditions = conditions or RunConditions()
+    truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
+    faults = conditions.true_faults(setup.faults)
+    current = conditions.current_ned
+    if truth is setup.vehicle and faults == setup.faults and current is None:
+        runs = noise.shape[0]
+        result = batched_rollout(setup, np.repeat(np.asarray(theta)[None, :], runs, axis=0),
+                                 noise, record=True)
+        return result.states[:, :, :2]
+    return _parallel(_policy_paths, [(setup, np.asarray(theta), chunk, truth, faults, current)
+                                     for chunk in _split(noise, jobs)], jobs)
+
+
+def outcome_metrics(paths: np.ndarray, target: Sequence[float], tolerance: float,
+                    near: float, dt: float) -> dict:
+    """
+    Return the comparison metrics of M runs, paths (M, K + 1, 2) sampled every dt.
+
+    final error at the last sample; time to target = first sample within `near`, T (the last
+    sample's time) for a run that never gets there.
+    """
+    paths = np.asarray(paths, dtype=float)
+    if paths.ndim != 3 or paths.shape[2] != 2 or paths.shape[1] < 2:
+        raise ValueError(f'paths must be (M, K + 1, 2), got {paths.shape}')
+    distance = np.linalg.norm(paths - np.asarray(target, dtype=float), axis=2)
+    final = distance[:, -1]
+    horizon = (paths.shape[1] - 1) * dt
+    within = distance <= near
+    arrived = within.any(axis=1)
+    first = np.where(arrived, within.argmax(axis=1) * dt, horizon)
+    return {
+        'runs': int(paths.shape[0]),
+        'final_error_mean_m': float(final.mean()),
+        'final_error_p95_m': float(np.percentile(final, 95)),
+        'final_error_max_m': float(final.max()),
+        'share_within_tolerance': float(np.mean(final <= tolerance)),
+        'share_within_near': float(np.mean(final <= near)),
+        'share_ever_near': float(np.mean(arrived)),
+        'time_to_near_mean_s': float(first.mean()),
+    }
+
+
+def _mpc_paths(model: VehicleConfig, believed: FaultState, truth: VehicleConfig,
+               faults: FaultState, start: np.ndarray, goal: np.ndarray, noise: np.ndarray,
+               dt: float, current_ned: np.ndarray | None) -> np.ndarray:
+    """Fly core.mpc.NmpcController (synchronous) through each noise sequence; (M, K + 1, 2)."""
+    from auv_fault_recovery.core.mpc import NmpcController
+    # Like (a)-(d), the controller knows the nominal model and the reported faults, not the
+    # current (its disturbance estimate stays zero).
+    controller = NmpcController(model, believed, goal, z_ref=float(start[2]))
+    runs, steps, _ = noise.shape
+    paths = np.empty((runs, steps + 1, 2))
+    try:
+        for m in range(runs):
+            controller.reset()
+            state = np.array(start, dtype=float)
+            paths[m, 0] = state[:2]
+            for k in range(steps):
+                command = controller.command(k * dt, state)
+                state = simulate_step(truth, faults, state, command + noise[m, k], dt,
+                                      current_ned=current_ned)
+                paths[m, k + 1] = state[:2]
+    finally:
+        controller.close()
+    return paths
+
+
+def mpc_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, jobs: int = 1,
+              conditions: RunConditions | None = None) -> np.ndarray:
+    """Return the (M, K + 1, 2) paths of the NMPC (row f) under the conditions, as (a)-(b)."""
+    conditions = conditions or RunConditions()
+    truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
+    goal = np.array([setup.target[0], setup.target[1], float(goal_z)])
+    return _parallel(_mpc_paths,
+                     [(setup.vehicle, setup.faults, truth, conditions.true_faults(setup.faults),
+                       np.array(setup.start), goal, chunk, setup.dt, conditions.current_ned)
+                      for chunk in _split(noise, jobs)], jobs)
+
+
+def mpc_available() -> bool:
+    """Return whether core/mpc.py (NmpcController, #16) is in this tree."""
+    return importlib.util.find_spec('auv_fault_recovery.core.mpc') is not None
+
+
+def compare(setup: RolloutSetup, thetas: np.ndarray, selected_rank: int, goal_z: float,
+            runs: int, seed: int, near: float, conditions: RunConditions | None = None,
+            jobs: int = 1, flown: tuple | None = None, mpc_runs: int = 0) -> tuple:
+    """
+    Return (rows, paths) of the comparison (a)-(e); see the module docstring.
+
+    rows: one dict per method (key, name, label, the outcome_metrics); paths: name -> (M, K + 1,
+    2). The noise: command_noise(setup, runs, conditions.command_noise_std, seed), the same for
+    (a)-(d). flown: (metrics, (N, 2) path) of the run as flown, row (e); None leaves it out.
+    mpc_runs > 0 adds row (f), the NMPC through the first mpc_runs of the same sequences.
+    """
+    if not (1 <= selected_rank <= thetas.shape[0]):
+        raise ValueError(f'selected rank {selected_rank} is not in 1..{thetas.shape[0]}')
+    conditions = conditions or RunConditions()
+    noise = command_noise(setup, runs, conditions.command_noise_std, seed)
+    paths = {
+        'no_recovery': nominal_paths(setup, goal_z, noise, False, jobs, conditions),
+        'reallocation': nominal_paths(setup, goal_z, noise, True, jobs, conditions),
+        'de_top1': policy_paths(setup, thetas[0], noise, conditions, jobs),
+        'covariance_selected': policy_paths(setup, thetas[selected_rank - 1], noise,
+                                            conditions, jobs),
+    }
+    rows = []
+    for key, name, label in METHODS:
+        row = {'key': key, 'name': name, 'label': label}
+        if name == 'de_top1':
+            row['rank'] = 1
+        elif name == 'covariance_selected':
+            row['rank'] = int(selected_rank)
+        if name == 'as_flown':
+            if flown is None:
+                continue
+            metrics, path = flown
+            paths[name] = np.asarray(path, dtype=float)[None]
+            row.update(metrics)
+        else:
+            row.update(outcome_metrics(paths[name], setup.target, setup.tolerance, near,
+                                       setup.dt))
+        rows.append(row)
+    if mpc_runs > 0:
+        key, name, label = MPC_METHOD
+        paths[name] = mpc_paths(setup, goal_z, noise[:mpc_runs], jobs, conditions)
+        row = {'key': key, 'name': name, 'label': label}
+        row.update(outcome_metrics(paths[name], setup.target, setup.tolerance, near, setup.dt))
+        rows.append(row)
+    return rows, paths
+
+
+@dataclass
+class Analysis:
+    """What the report computes from a run: the plan's problem, re-runs and the comparison."""
+
+    plan: dict
+    setup: RolloutSetup
+    thetas: np.ndarray
+    near: float
+    noiseless_errors: np.ndarray            # (n,) final distance of each candidate, noiseless
+    conditions: RunConditions | None = None  # the mock vehicle's, for the comparison
+    runs: CandidateRuns | None = None       # the node's noisy runs, recomputed
+    deviation: float = math.nan             # largest difference to the node's table
+    rows: list | None = None                # comparison (a)-(e)
+    paths: dict | None = None
+    seed: int = 0
+    notes: tuple = ()                       # what the comparison leaves out, and why
+
+    @property
+    def comparison_noise_std(self) -> float:
+        """Return the comparison's command noise sigma (the mock vehicle's)."""
+        return math.nan if self.conditions is None else self.conditions.command_noise_std
+
+
+def flown_run(record: dict, result: dict, setup: RolloutSetup, near: float) -> tuple | None:
+    """Return (metrics, (N, 2) path) of the recovery as flown (row e), None without a plan."""
+    start, end = result.get('plan_start_s'), result.get('plan_end_s')
+    if start is None or end is None or not math.isfinite(result.get('final_error_m', math.nan)):
+        return None
+    odometry = record.get('odometry', [])
+    try:
+        metrics = flown_metrics(odometry, start, end, result['final_error_m'], setup.target,
+                                setup.tolerance, near, setup.horizon)
+    except ValueError:
+        return None
+    path = [row[1:3] for row in odometry if start <= row[0] <= end]
+    return metrics, path
+
+
+def analyse_plan(record: dict, result: dict | None = None, jobs: int = 1,
+                 comparison: bool = True, mpc_runs: int = 0) -> Analysis | None:
+    """
+    Rebuild the plan's problem and (comparison) re-run the candidates and the baselines.
+
+    None when the run produced no plan. Needs record['recovery_parameters'] (the node's
+    parameters as read from its parameter service) and, for the comparison,
+    record['mock_parameters'] (the conditions) and record['fault_request'] (the injected
+    fault). result (analysis.analyse_run) adds row (e), the recovery as flown; mpc_runs > 0
+    row (f), when core/mpc.py exists.
+    """
+    from auv_fault_recovery.core.vehicle import default_vehicle_config_path, \
+        load_vehicle_config
+
+    chosen = recovery_plan(record)
+    if chosen is None:
+        return None
+    _, wall, plan = chosen
+    recovery = record['recovery_parameters']
+    vehicle = load_vehicle_config(recovery.get('vehicle_config') or
+                                  str(default_vehicle_config_path()))
+    reports = [f for _, when, f in record.get('faults', []) if when <= wall and not f.is_healthy]
+    if not reports:
+        raise ValueError('no fault report preceded the plan')
+    setup = plan_setup(plan, vehicle, reports[-1], recovery['velocity_weight'],
+                       recovery['tolerance_m'])
+    thetas = plan_thetas(plan, setup)
+    clean = batched_rollout(setup, thetas)
+    errors = np.linalg.norm(clean.final_state[:, :2] - np.array(setup.target), axis=1)
+    near = float(recovery['near_m'])
+    analysis = Analysis(plan=plan, setup=setup, thetas=thetas, near=near,
+                        noiseless_errors=errors, seed=int(recovery['seed']),
+                        conditions=RunConditions.from_record(record, vehicle.thruster_count))
+    if not comparison:
+        return analysis
+    analysis.runs = recompute_candidates(
+        setup, thetas, int(recovery['noise_runs']), float(recovery['noise_std']),
+        int(recovery['seed']), float(plan['alpha']), recovery['covariance_metric'], near)
+    analysis.deviation = table_deviation(plan['candidates'], analysis.runs.table)
+    flown = None if result is None else flown_run(record, result, setup, near)
+    notes = []
+    if not mpc_available():
+        notes.append(MPC_MISSING)
+        mpc_runs = 0
+    elif mpc_runs <= 0:
+        notes.append('(f) NMPC: not flown (--mpc-runs N adds it; about 30 s of CPU per run '
+                     'on this machine, measured)')
+    arguments = (setup, thetas, int(plan['selected_rank']), float(record['goal'][2]),
+                 int(recovery['noise_runs']), analysis.seed, near, analysis.conditions)
+    try:
+        analysis.rows, analysis.paths = compare(*arguments, jobs=jobs, flown=flown,
+                                                mpc_runs=mpc_runs)
+    except Exception as error:  # noqa: B902 - core/mpc.py is young: keep the rest
+        if mpc_runs <= 0:
+            raise
+        notes.append(f'(f) NMPC failed: {type(error).__name__}: {error}')
+        analysis.rows, analysis.paths = compare(*arguments, jobs=jobs, flown=flown)
+    if flown is None:
+        notes.append('(e) the recovery as flown: no odometry of a finished recovery')
+    analysis.notes = tuple(notes)
+    return analysis
