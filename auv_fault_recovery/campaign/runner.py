@@ -223,10 +223,11 @@ def run_campaign(specs: list, flight_path: str, output: str | Path, client, *,
         try:
             for future in as_completed(list(futures)):
                 spec = futures.pop(future)
-                if future.status == 'finished':
+                try:
+                    # Waits when the result was lost with its worker after completing: the
+                    # scheduler computes it again.
                     outcome = future.result()
-                else:           # lost to the cluster (e.g. KilledWorker), not to the flight
-                    error = future.exception()
+                except Exception as error:  # noqa: B902 - lost to the cluster (KilledWorker)
                     outcome = {'result': {'method': spec.method, 'reached': False,
                                           'feasible': None, 'error': _error_text(error)},
                                'plans': [], 'task_s': 0.0, 'worker': ''}
