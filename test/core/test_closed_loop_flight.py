@@ -1,0 +1,76 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Simulated flights through the executive (core/closed_loop.py)."""
+
+import math
+
+from auv_fault_recovery.core.closed_loop import FlightScenario, fly_method, fly_trajectory
+import numpy as np
+import pytest
+
+SHORT = {'horizon_s': 20.0}
+
+
+def test_a_flight_depends_on_its_seed_only() -> None:
+    scenario = FlightScenario('dead', 0, start='cruising', goal=(4.0, 0.0), duration_s=8.0)
+    first, times, states = fly_trajectory(scenario, 'reallocation', SHORT)
+    again, _, states_again = fly_trajectory(scenario, 'reallocation', SHORT)
+    assert first == again
+    np.testing.assert_array_equal(states, states_again)
+    other, _, states_other = fly_trajectory(FlightScenario(
+        'dead', 0, start='cruising', goal=(4.0, 0.0), duration_s=8.0, seed=1),
+        'reallocation', SHORT)
+    assert not np.array_equal(states, states_other)
+
+
+def test_the_fault_breaks_the_nominal_controller_and_reallocation_mends_it() -> None:
+    # The demo's scenario: moving at the goal when surge_port dies.
+    scenario = FlightScenario('dead', 0, start='cruising', goal=(5.0, 0.0), duration_s=30.0)
+    blind = fly_method(scenario, 'none')
+    mended = fly_method(scenario, 'reallocation')
+    assert blind.final_error_m > 0.5 and not blind.reached
+    assert mended.reached and mended.final_error_m < blind.final_error_m / 10
+
+
+def test_the_paper_method_flies_its_first_plan_open_loop_as_predicted() -> None:
+    # Without command noise, mismatch or detection delay the truth follows the plan's
+    # prediction up to the integration step (0.05 s here, 0.1 s in the plan).
+    scenario = FlightScenario('dead', 0, goal=(1.5, 0.0), command_noise_std=0.0,
+                              detection_latency_s=0.0, search_generations=60)
+    result = fly_method(scenario, 'paper', SHORT)
+    assert result.replans == 0 and result.strategy == 'paper' and not result.error
+    assert math.isfinite(result.first_plan_error_m)
+    assert result.final_error_m == pytest.approx(result.first_plan_error_m, abs=0.1)
+
+
+def test_a_second_failure_reaches_the_recovery() -> None:
+    scenario = FlightScenario('dead', 0, goal=(1.5, 0.0), search_generations=20,
+                              second_fault=(4, 'dead', 0.0, 3.0))
+    result = fly_method(scenario, 'recovery', SHORT)
+    # Both surge_port and sway dead: one surge thruster left cannot steer to a point.
+    assert result.error.startswith('infeasible')
+
+
+@pytest.mark.parametrize('changes', [{'fault_type': 'broken'}, {'start': 'flying'},
+                                     {'goal': (1.0,)}, {'damping_scale': 0.0},
+                                     {'command_noise_std': -1.0}, {'second_fault': (4, 'dead')}])
+def test_bad_scenarios_are_rejected(changes) -> None:
+    with pytest.raises(ValueError):
+        FlightScenario(**{'fault_type': 'dead', 'fault_thruster': 0, **changes})
+
+
+def test_an_unknown_method_is_rejected() -> None:
+    with pytest.raises(ValueError, match='method'):
+        fly_method(FlightScenario('dead', 0), 'hope')

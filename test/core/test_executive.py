@@ -1,0 +1,328 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The recovery lifecycle, event by event, without ROS, threads or sleeps.
+
+Time is injected: every event carries its node-clock time, and plan requests are run in line
+(the real planner, on a short horizon and a small budget, so each plan takes milliseconds).
+"""
+
+import math
+
+from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.executive import ExecutiveSettings, RecoveryExecutive, \
+    run_request, same_failed_thrusters
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.planner import plan_recovery
+from auv_fault_recovery.core.rollout import initial_state
+from auv_fault_recovery.core.vehicle import load_default_vehicle
+import numpy as np
+import pytest
+
+VEHICLE = load_default_vehicle()
+N = VEHICLE.thruster_count
+GOAL = np.array([2.0, 0.0, 5.0])
+DEAD = FaultState.with_dead(N, [0])
+SMALL = {'horizon_s': 10.0, 'max_generations': 20, 'noise_runs': 4, 'n_top': 2,
+         'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0, 'min_replan_horizon_s': 2.0}
+
+
+def settings(**overrides) -> ExecutiveSettings:
+    return ExecutiveSettings.from_values({**SMALL, **overrides})
+
+
+def rest_state() -> np.ndarray:
+    return initial_state(VEHICLE, position=(0.0, 0.0, 5.0))
+
+
+def started(**overrides) -> RecoveryExecutive:
+    """Return an executive told the goal, the odometry and the dead surge_port at t = 0."""
+    executive = RecoveryExecutive(VEHICLE, settings(**overrides))
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, DEAD)
+    return executive
+
+
+def complete(executive: RecoveryExecutive, now: float) -> list:
+    """Run every pending request in line and deliver it at `now`; return the requests."""
+    requests = executive.take_requests()
+    for request in requests:
+        plan, failure = run_request(executive, request, now)
+        executive.on_plan_result(now, request, plan, failure)
+    return requests
+
+
+def logs(executive: RecoveryExecutive) -> list:
+    return [event[2] for event in executive.take_events() if event[0] == 'log']
+
+
+def test_idle_until_a_fault_then_waiting_for_what_is_missing() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    assert executive.tick(0.0) is None and executive.mode == 'idle'
+    executive.on_faults(0.0, DEAD)
+    assert executive.mode == 'waiting' and 'odometry' in executive.reason
+    assert not executive.take_requests()
+    executive.on_odometry(0.1, rest_state())
+    assert executive.mode == 'waiting' and 'goal' in executive.reason
+    np.testing.assert_array_equal(executive.tick(0.1), np.zeros(N))
+    executive.on_goal(0.2, GOAL)
+    assert executive.mode == 'planning'
+    requests = executive.take_requests()
+    assert [r.kind for r in requests] == ['plan']
+    assert requests[0].start_s == pytest.approx(0.2 + executive.lead_s())
+
+
+def test_hold_then_the_plan_on_its_step_grid_then_done() -> None:
+    executive = started()
+    hold = executive.tick(0.5)
+    horizontal = list(VEHICLE.indices_in_group('horizontal'))
+    np.testing.assert_array_equal(hold[horizontal], 0.0)
+    [request] = complete(executive, 0.5)
+    assert executive.mode == 'executing'
+    assert any(event[0] == 'plan' for event in executive.take_events())
+    plan, start = executive.active.plan, request.start_s
+    # Before the start the hold goes on; then step k's command over [t_k, t_k + dt).
+    np.testing.assert_array_equal(executive.tick(start - 0.01)[horizontal], 0.0)
+    for t in (0.0, 0.05, 0.1, 3.33, 9.95):
+        command = executive.tick(start + t)
+        k = int(math.floor(t / plan.setup.dt + 1e-9))
+        np.testing.assert_allclose(command[list(plan.setup.driven)],
+                                   plan.driven_commands(k * plan.setup.dt))
+        assert command[0] == 0.0           # the dead thruster is never commanded
+    np.testing.assert_array_equal(executive.tick(start + plan.setup.horizon), np.zeros(N))
+    assert executive.mode == 'done'
+
+
+def test_a_plan_for_a_cancelled_job_is_dropped_and_the_new_one_flies() -> None:
+    executive = started()
+    [old] = executive.take_requests()
+    second = DEAD.with_fault(4, kind='partial', value=0.5)
+    executive.on_faults(0.3, second)
+    assert old.cancel.is_set()
+    [new] = executive.take_requests()
+    plan, failure = run_request(executive, old, 0.4)
+    executive.on_plan_result(0.4, old, plan, failure)
+    assert executive.mode == 'planning' and executive.active is None
+    plan, failure = run_request(executive, new, 0.5)
+    executive.on_plan_result(0.5, new, plan, failure)
+    assert executive.mode == 'executing'
+    assert executive.active.plan.setup.faults == second
+
+
+def test_a_late_plan_starts_at_once_and_says_so() -> None:
+    executive = started()
+    [request] = executive.take_requests()
+    late = request.start_s + 0.7
+    plan, failure = run_request(executive, request, late)
+    executive.on_plan_result(late, request, plan, failure)
+    assert any('0.70 s late' in line for line in logs(executive))
+    command = executive.tick(late)
+    k = int(math.floor(0.7 / plan.setup.dt + 1e-9))
+    np.testing.assert_allclose(command[list(plan.setup.driven)],
+                               plan.driven_commands(k * plan.setup.dt))
+
+
+def test_all_healthy_cancels_everything_and_stops_commanding() -> None:
+    executive = started()
+    [request] = executive.take_requests()
+    executive.on_faults(0.2, FaultState.healthy(N))
+    assert request.cancel.is_set() and executive.mode == 'idle'
+    assert executive.tick(0.3) is None
+
+
+def test_an_unsteerable_fault_set_fails_with_the_reason_and_commands_zero() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, FaultState.with_dead(N, [0, 4]))
+    complete(executive, 0.1)
+    assert executive.mode == 'failed' and executive.reason.startswith('infeasible')
+    np.testing.assert_array_equal(executive.tick(0.2), np.zeros(N))
+
+
+def test_a_planner_exception_fails_the_recovery_and_the_executive_lives_on() -> None:
+    def broken(*args, **kwargs):
+        raise RuntimeError('solver exploded')
+
+    executive = RecoveryExecutive(VEHICLE, settings(), planner=broken)
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, DEAD)
+    complete(executive, 0.1)
+    assert executive.mode == 'failed'
+    assert executive.reason == 'planning error: RuntimeError: solver exploded'
+    executive.on_faults(0.5, FaultState.healthy(N))
+    assert executive.mode == 'idle'
+
+
+def test_periodic_replan_hands_over_bumplessly_on_the_step_grid() -> None:
+    executive = started(replan_period_s=2.0)
+    [first] = complete(executive, 0.1)
+    start = first.start_s
+    old = executive.active.plan
+    now = start + 2.03
+    executive.on_odometry(now, rest_state())
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    assert replan.kind == 'replan' and replan.reason == 'period'
+    steps = (replan.start_s - start) / old.setup.dt
+    assert steps == pytest.approx(round(steps)) and replan.start_s >= now + executive.lead_s()
+    plan, failure = run_request(executive, replan, now)
+    executive.on_plan_result(now, replan, plan, failure)
+    # The running plan flies up to the switch; the new one from its first step on.
+    before = executive.tick(replan.start_s - 0.01)
+    k = int(math.floor((replan.start_s - 0.01 - start) / old.setup.dt + 1e-9))
+    np.testing.assert_allclose(before[list(old.setup.driven)], old.driven_commands(k * 0.1))
+    after = executive.tick(replan.start_s)
+    np.testing.assert_allclose(after[list(plan.setup.driven)], plan.driven_commands(0.0))
+    assert executive.active.plan is plan and executive.status(replan.start_s)['replans'] == 1
+    # The replan continues the running plan's basis and starts from its predicted state.
+    assert plan.setup.basis_offset == pytest.approx(replan.start_s - start)
+
+
+def test_the_vehicle_off_the_predicted_path_triggers_a_replan() -> None:
+    executive = started(replan_deviation_m=0.1)
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 1.0
+    predicted = executive.active.predicted_position(now)
+    state = rest_state()
+    state[:2] = predicted + np.array([0.0, 0.05])
+    executive.on_odometry(now, state)
+    executive.tick(now)
+    assert not executive.take_requests()          # 5 cm: within the 0.1 m threshold
+    state[:2] = predicted + np.array([0.0, 0.15])
+    executive.on_odometry(now + 0.05, state)
+    executive.tick(now + 0.05)
+    [replan] = executive.take_requests()
+    assert replan.reason == 'deviation 0.15 m'
+
+
+def test_a_plan_predicted_to_miss_is_refined_once_while_it_gains() -> None:
+    executive = started(replan_end_error_m=1e-6, max_generations=2)
+    [first] = complete(executive, 0.1)
+    assert executive.active.plan.predicted_final_error > 1e-6
+    now = first.start_s + 0.5
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    assert replan.reason.startswith('plan ends')
+    # The same plan is not refined twice.
+    plan, failure = None, 'planning error: test'
+    executive.on_plan_result(now, replan, plan, failure)
+    executive.tick(replan.start_s + 0.1)
+    assert not executive.take_requests()
+
+
+def test_a_failed_replan_keeps_the_running_plan_and_backs_off() -> None:
+    executive = started(replan_period_s=1.0)
+    [first] = complete(executive, 0.1)
+    running = executive.active.plan
+    now = first.start_s + 1.0
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    executive.on_plan_result(now + 0.5, replan, None, 'planning error: test')
+    assert executive.active.plan is running and executive.mode == 'executing'
+    assert executive.status(now)['last_replan_reason'] == 'replan failed: planning error: test'
+    executive.tick(replan.start_s - 0.05)
+    assert not executive.take_requests()          # no retry before one lead time
+    executive.tick(replan.start_s + 0.05)
+    assert [r.kind for r in executive.take_requests()] == ['replan']
+
+
+def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
+    partial = FaultState.healthy(N).with_fault(0, kind='partial', value=0.5)
+    executive = RecoveryExecutive(VEHICLE, settings(replan_deviation_m=0.1))
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, partial)
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 1.0
+    executive.tick(now)
+    # A small refinement: no new hold, no new job, and no replan if the end barely moves.
+    executive.on_faults(now, partial.with_fault(0, kind='partial', value=0.49))
+    assert executive.mode == 'executing' and not executive.take_requests()
+    executive.tick(now + 0.05)
+    assert not executive.take_requests()
+    assert any('no replan' in line for line in logs(executive))
+    # Partial becoming stuck: the same thruster, so a warm replan, not a fresh plan.
+    stuck = FaultState.healthy(N).with_fault(0, kind='stuck', value=0.3)
+    executive.on_faults(now + 0.1, stuck)
+    assert executive.mode == 'executing'
+    executive.tick(now + 0.15)
+    [update] = executive.take_requests()
+    assert update.kind == 'update'
+    plan, failure = run_request(executive, update, now + 0.2)
+    executive.on_plan_result(now + 0.2, update, plan, failure)
+    executive.tick(update.start_s)
+    assert executive.active.plan.setup.faults == stuck and executive.mode == 'executing'
+    assert 0 not in executive.active.plan.setup.driven
+
+
+def test_a_new_thruster_failing_starts_a_fresh_plan_with_a_hold() -> None:
+    executive = started(replan_period_s=1.0)
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 1.0
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    second = DEAD.with_fault(4, kind='partial', value=0.5)
+    executive.on_faults(now + 0.1, second)      # during the replan
+    assert replan.cancel.is_set() and executive.mode == 'planning'
+    plan, failure = run_request(executive, replan, now + 0.2)
+    executive.on_plan_result(now + 0.2, replan, plan, failure)
+    assert executive.active is None              # the replan for the old set is dropped
+    [fresh] = executive.take_requests()
+    assert fresh.kind == 'plan'
+    horizontal = list(VEHICLE.indices_in_group('horizontal'))
+    np.testing.assert_array_equal(executive.tick(now + 0.3)[horizontal], 0.0)
+
+
+def test_new_settings_take_effect_on_the_next_plan_only() -> None:
+    seen = []
+
+    def recording(setup, planner_settings, **kwargs):
+        seen.append(planner_settings.alpha)
+        return plan_recovery(setup, planner_settings, **kwargs)
+
+    executive = RecoveryExecutive(VEHICLE, settings(), planner=recording)
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, DEAD)
+    [request] = executive.take_requests()
+    executive.on_settings(settings(alpha=0.25))
+    executive.on_plan_result(0.1, request, *run_request(executive, request, 0.1))
+    executive.on_faults(0.2, DEAD.with_fault(4, kind='partial', value=0.5))
+    complete(executive, 0.3)
+    assert seen == [0.5, 0.25]
+
+
+def test_the_first_plan_starts_from_the_state_predicted_under_the_hold() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    moving = initial_state(VEHICLE, position=(0.0, 0.0, 5.0), velocity=(0.4, 0, 0, 0, 0, 0))
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, moving)
+    executive.on_faults(0.0, DEAD)
+    [request] = complete(executive, 0.1)
+    start = np.array(executive.active.plan.setup.start)
+    # It coasts forward over the lead (1 s): about 0.3 m at a decaying 0.4 m/s.
+    assert 0.2 < start[0] < 0.4 and start[2] == 5.0
+    assert start[dynamics.STATE_LINEAR_VELOCITY][0] < 0.4
+
+
+def test_same_failed_thrusters() -> None:
+    partial = FaultState.healthy(N).with_fault(0, kind='partial', value=0.5)
+    assert same_failed_thrusters(partial, DEAD)
+    assert same_failed_thrusters(partial, partial.with_fault(0, kind='stuck', value=0.2))
+    assert not same_failed_thrusters(partial, DEAD.with_fault(4, kind='dead'))
+    assert not same_failed_thrusters(FaultState.healthy(N), DEAD)
