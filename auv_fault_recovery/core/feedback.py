@@ -487,8 +487,7 @@ class TrackingFeedback(_Law):
         alloc = self.allocation
         columns = list(alloc.columns)
         # Feedforward as healthy-equivalent thrust of the columns, per step.
-        self._feedforward_thrust = np.array([alloc.thrust(row[columns]) for row in feed]) \
-            .reshape(len(feed), len(columns))
+        self._feedforward_thrust = alloc.thrust(feed[:, columns])
 
     @property
     def steps(self) -> int:
@@ -677,3 +676,37 @@ def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = Non
     return rollout.RolloutResult(cost=np.float64(cost), time_to_target=np.float64(time_to_target),
                                  final_state=state, states=np.array(states),
                                  commands=np.array(applied))
+
+
+def batched_feedback_rollout(setup, spec, noise: np.ndarray | None = None, perturbation=None,
+                             record: bool = False) -> rollout.RolloutResult:
+    """
+    Fly S closed-loop runs of one strategy at once in the compiled kernel (_feedback_kernel).
+
+    setup: rollout.RolloutSetup (model, faults, start, target, horizon, dt, cost); the law
+    uses the setup's vehicle and faults. spec: a FeedbackSpec, or a ReallocationFeedback /
+    TrackingFeedback (its spec()). S is the number of the spec's plans (tracking, one per run),
+    or noise's first axis (S, K, n), or 1; a spec of one plan is flown by every run.
+    record: also return the states (S, K + 1, size) and applied commands (S, K, n).
+    The kernel releases the GIL. Same law and physics as feedback_reference_rollout.
+    """
+    if isinstance(spec, (ReallocationFeedback, TrackingFeedback)):
+        spec = spec.spec()
+    if not isinstance(spec, FeedbackSpec):
+        raise ValueError(f'spec: expected a FeedbackSpec or a feedback law, got '
+                         f'{type(spec).__name__}')
+    n = setup.vehicle.thruster_count
+    runs = spec.runs
+    if spec.kind == 'tracking':
+        _check_plan(setup.vehicle, spec.reference_states, spec.feedforward, batched=True)
+    if noise is not None:
+        noise = np.asarray(noise, dtype=float)
+        if noise.ndim != 3 or noise.shape[1:] != (setup.steps, n) or \
+                (runs > 1 and noise.shape[0] != runs):
+            raise ValueError(f'noise: expected (S, {setup.steps}, {n}) with S = {runs} plans '
+                             f'(or any S for one plan), got {noise.shape}')
+        runs = noise.shape[0]
+    if perturbation is not None:
+        raise ValueError('perturbation: not supported yet (needs core/uncertainty.py)')
+    from auv_fault_recovery.core import _feedback_kernel
+    return _feedback_kernel.run(setup, spec, runs, noise, None, record)
