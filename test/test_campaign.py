@@ -123,10 +123,10 @@ def test_task_that_raises_becomes_an_error_row() -> None:
     spec = specs_of(small_campaign(variants={'v': {'standin_fail_method': 'top1'}}))[2]
     assert spec.method == 'top1'
     outcome = run_task(spec.to_task(), STANDIN)
-    assert 'RuntimeError' in outcome['result']['error']
+    assert 'RuntimeError' in outcome['exception']
     assert outcome['result']['reached'] is False
     missing = run_task(spec.to_task(), 'auv_fault_recovery.no_such_module:fly')
-    assert 'cannot import' in missing['result']['error']
+    assert 'cannot import' in missing['exception']
 
 
 def test_stand_in_is_deterministic_in_its_seed() -> None:
@@ -146,7 +146,7 @@ def test_table_repairs_a_torn_row_and_the_last_row_counts(tmp_path) -> None:
         columns = table._writer.fieldnames
         for k, error in enumerate(('', 'boom', '')):
             row = dict.fromkeys(columns, '')
-            row.update(scenario_id=f'id{k % 2}', error=error, compute_s=str(k))
+            row.update(scenario_id=f'id{k % 2}', exception=error, compute_s=str(k))
             table.append(row)
     with path.open('a') as stream:
         stream.write('"id9",half a ro')              # a crash mid-row
@@ -185,7 +185,7 @@ def rows_for_margin(cells: dict) -> list:
     rows = []
     for (scenario_class, method), outcomes in cells.items():
         for reached in outcomes:
-            rows.append({'scenario_class': scenario_class, 'method': method, 'error': '',
+            rows.append({'scenario_class': scenario_class, 'method': method, 'exception': '',
                          'feasible': 'true', 'reached': 'true' if reached else 'false'})
     return rows
 
@@ -195,7 +195,7 @@ def test_worst_class_margin_is_the_minimum_over_classes() -> None:
         ('a', 'recovery'): [1, 1], ('a', 'paper'): [1, 0], ('a', 'top1'): [0, 0],
         ('b', 'recovery'): [1, 0], ('b', 'reallocation'): [1, 1], ('b', 'none'): [1, 1]})
     assert worst_class_margin(rows) == pytest.approx(-0.5)
-    rows.append({'scenario_class': 'b', 'method': 'recovery', 'error': '',
+    rows.append({'scenario_class': 'b', 'method': 'recovery', 'exception': '',
                  'feasible': 'false', 'reached': 'false'})     # infeasible: not counted
     assert worst_class_margin(rows) == pytest.approx(-0.5)
 
@@ -289,10 +289,10 @@ def test_campaign_resumes_and_records_errors(tmp_path, threaded_client) -> None:
     with (tmp_path / TABLE_NAME).open(newline='') as table:
         ids = [row['scenario_id'] for row in csv.DictReader(table)]
     assert sorted(ids) == sorted(s.scenario_id for s in specs)      # each exactly once
-    errors = [r for r in second.rows if r['error']]
+    errors = [r for r in second.rows if r['exception']]
     assert {r['method'] for r in errors} == {'paper'}
     assert len(errors) == sum(1 for s in specs if s.method == 'paper')
-    infeasible = [r for r in second.rows if not r['error'] and r['feasible'] == 'false']
+    infeasible = [r for r in second.rows if not r['exception'] and r['feasible'] == 'false']
     assert infeasible and all(r['thruster'] == '4' for r in infeasible)
     assert second.failed == len(errors) and second.infeasible == len(infeasible)
     line = second.summary_line()
@@ -323,8 +323,8 @@ def test_campaign_writes_report_and_plans(tmp_path, threaded_client) -> None:
 
 
 def test_outcome_counts_exclude_infeasible_and_errors() -> None:
-    def row(reached, feasible='true', error=''):
-        return {'reached': reached, 'feasible': feasible, 'error': error}
+    def row(reached, feasible='true', exception=''):
+        return {'reached': reached, 'feasible': feasible, 'exception': exception, 'error': ''}
     outcome = CampaignOutcome(rows=(row('true'), row('false'), row('false', 'false'),
                                     row('false', '', 'boom')), ran=4, wall_s=1.0)
     assert (outcome.failed, outcome.infeasible, len(outcome.flown)) == (1, 1, 2)

@@ -104,7 +104,7 @@ def test_cluster_run_equals_the_in_process_run(tmp_path, local_rows) -> None:
     assert len(outcome.rows) == len(specs) == len(local_rows)
     assert {row['worker'] for row in outcome.rows} == workers      # both external workers
     assert comparable_rows(outcome.rows) == comparable_rows(local_rows)
-    assert sum(1 for row in outcome.rows if row['error']) == len(specs) // 5   # every top1
+    assert sum(1 for row in outcome.rows if row['exception']) == len(specs) // 5   # all top1
 
 
 def test_a_worker_killed_mid_campaign_loses_no_scenario(tmp_path, local_rows) -> None:

@@ -79,6 +79,9 @@ def main(argv: list | None = None) -> int:
         if args.flight:
             config = config.with_flight(args.flight)
         methods = runner.flight_methods(config.flight, config.methods)
+        if args.export_plans is not None and not runner.flight_records_plans(config.flight):
+            raise ValueError(f'flight {config.flight} takes no record_plans: it cannot '
+                             f'export its plans (--export-plans)')
     except ValueError as error:
         print(f'recovery_campaign: {error}', file=sys.stderr)
         return 2

@@ -51,8 +51,10 @@ STARTS = ('rest', 'cruising')
 CONFIG_KEYS = {'flight', 'methods', 'faults', 'thrusters', 'starts', 'goals', 'conditions',
                'variants', 'seeds', 'scenario', 'description'}
 CONDITION_KEYS = {'damping_scale', 'thrust_scale', 'current_ned', 'command_noise_std'}
-# FlightScenario fields a campaign may set for every scenario (the grid sets the others).
-COMMON_SCENARIO_KEYS = {'command_noise_std', 'detection_latency_s', 'duration_s'}
+# FlightScenario fields the grid sets; `scenario:` may set any other field for every scenario
+# (e.g. duration_s, detection_latency_s, command_noise_std, the flight's search_generations).
+GRID_SCENARIO_KEYS = {'fault_type', 'fault_thruster', 'fault_value', 'start', 'goal', 'seed',
+                      'damping_scale', 'thrust_scale', 'current_ned'}
 DEFAULT_FLIGHT = 'auv_fault_recovery.core.closed_loop:fly_method'
 
 
@@ -174,7 +176,7 @@ class CampaignConfig:
     variants: tuple           # (name, sorted (parameter, value) pairs)
     seeds: tuple
     methods: tuple | None = None
-    common: tuple = ()        # sorted (name, value) pairs of COMMON_SCENARIO_KEYS
+    common: tuple = ()        # sorted (name, value) pairs: FlightScenario fields for all
     description: str = ''
 
     def __post_init__(self) -> None:
@@ -287,15 +289,17 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple) -> CampaignConfi
     elif not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
         raise ValueError(f"campaign: methods must be 'all' or a list of names, got {methods!r}")
     common = data.get('scenario', {}) or {}
-    if not isinstance(common, Mapping) or set(common) - COMMON_SCENARIO_KEYS:
-        raise ValueError(f'campaign: scenario may set {sorted(COMMON_SCENARIO_KEYS)}, got '
-                         f'{common!r}')
+    if not isinstance(common, Mapping) or set(common) & GRID_SCENARIO_KEYS:
+        raise ValueError(f'campaign: scenario sets FlightScenario fields other than the '
+                         f"grid's {sorted(GRID_SCENARIO_KEYS)}, got {common!r}")
+    for key, value in common.items():
+        _number(value, f'campaign: scenario: {key}')
     return CampaignConfig(
         flight=str(data.get('flight', DEFAULT_FLIGHT)), faults=tuple(faults),
         thrusters=thrusters, starts=starts, goals=tuple(goals), conditions=tuple(conditions),
         variants=variants, seeds=tuple(seeds),
         methods=None if methods is None else tuple(methods),
-        common=tuple(sorted((k, _number(v, k)) for k, v in common.items())),
+        common=tuple(sorted(common.items())),
         description=str(data.get('description', '')))
 
 

@@ -53,7 +53,7 @@ def methods_of(rows) -> list:
 
 def flown(rows) -> list:
     """Return the rows that count for the shares: feasible and without error."""
-    return [row for row in rows if not row['error'] and row['feasible'] != 'false']
+    return [row for row in rows if not row['exception'] and row['feasible'] != 'false']
 
 
 def success_by(rows, key) -> dict:
@@ -83,9 +83,9 @@ def method_summary(rows) -> dict:
             'final_error_p50_m': float(np.percentile(errors, 50)) if errors.size else math.nan,
             'final_error_p95_m': float(np.percentile(errors, 95)) if errors.size else math.nan,
             'compute_p50_s': float(np.percentile(compute, 50)) if compute.size else math.nan,
-            'errors': sum(1 for row in rows if row['method'] == method and row['error']),
+            'raised': sum(1 for row in rows if row['method'] == method and row['exception']),
             'infeasible': sum(1 for row in rows if row['method'] == method and
-                              not row['error'] and row['feasible'] == 'false'),
+                              not row['exception'] and row['feasible'] == 'false'),
         }
     return summary
 
@@ -132,13 +132,13 @@ def replay_command(row: dict) -> str:
 
 
 def worst_rows(rows, method: str | None = None, count: int = WORST_COUNT) -> list:
-    """Return the worst rows: errors first, then not reached by final error, descending."""
+    """Return the worst rows: those that raised, then not reached by final error, descending."""
     candidates = [row for row in rows if method is None or row['method'] == method]
-    candidates = [row for row in candidates if row['feasible'] != 'false' or row['error']]
+    candidates = [row for row in candidates if row['feasible'] != 'false' or row['exception']]
 
     def badness(row) -> tuple:
         error = as_float(row['final_error_m'])
-        return (1 if row['error'] else 0, not as_bool(row['reached']),
+        return (1 if row['exception'] else 0, not as_bool(row['reached']),
                 error if math.isfinite(error) else math.inf)
     return sorted(candidates, key=badness, reverse=True)[:count]
 
@@ -241,12 +241,13 @@ def write_report(rows, output: str | Path, title: str = 'recovery campaign',
     margin = worst_class_margin(rows)
     _figure_heatmap(rows, methods, output / 'success_heatmap.png', f'{title}: success')
     _figure_distributions(rows, methods, output)
-    doc = {'scenarios': len(rows), 'errors': sum(1 for r in rows if r['error']),
-           'infeasible': sum(1 for r in rows if not r['error'] and r['feasible'] == 'false'),
+    doc = {'scenarios': len(rows), 'raised': sum(1 for r in rows if r['exception']),
+           'infeasible': sum(1 for r in rows
+                             if not r['exception'] and r['feasible'] == 'false'),
            'worst_class_margin': margin, 'wall_s': wall_s, 'methods': summary}
     (output / 'summary.json').write_text(json.dumps(_json_ready(doc), indent=1) + '\n')
     lines = [f'# {title}', '',
-             f'{len(rows)} scenarios (one method, one seed each); {doc["errors"]} raised, '
+             f'{len(rows)} scenarios (one method, one seed each); {doc["raised"]} raised, '
              f'{doc["infeasible"]} infeasible (both left out of the shares). Success: final '
              f'error within {REACH_RADIUS_M:g} m.', '',
              '| method | scenarios | success | final error mean (m) | p50 (m) | p95 (m) | '
@@ -256,7 +257,7 @@ def write_report(rows, output: str | Path, title: str = 'recovery campaign',
         lines.append(f'| {method} | {s["count"]} | {_number(s["success"], ".1%")} | '
                      f'{_number(s["final_error_mean_m"])} | {_number(s["final_error_p50_m"])} '
                      f'| {_number(s["final_error_p95_m"])} | {_number(s["compute_p50_s"])} | '
-                     f'{s["errors"]} | {s["infeasible"]} |')
+                     f'{s["raised"]} | {s["infeasible"]} |')
     lines += ['', f'Worst class margin, success(recovery) - max(reallocation, top1, paper) '
               f'over fault type x start x condition: {_number(margin)}', '',
               '![success](success_heatmap.png)', '', '![final error](final_error.png)', '',
@@ -266,9 +267,10 @@ def write_report(rows, output: str | Path, title: str = 'recovery campaign',
               '| scenario | final error (m) | reached | replans | strategy | error | replay |',
               '|---|---|---|---|---|---|---|']
     for row in worst_rows(rows, focus):
-        lines.append(f'| {row["scenario_id"]} | {row["final_error_m"]} | {row["reached"]} | '
-                     f'{row["replans"]} | {row["strategy"]} | {row["error"]} | '
-                     f'`{replay_command(row)}` |')
+        error = _number(as_float(row['final_error_m']))
+        lines.append(f'| {row["scenario_id"]} | {error} | {row["reached"]} | '
+                     f'{row["replans"]} | {row["strategy"]} | '
+                     f'{row["error"] or row["exception"]} | `{replay_command(row)}` |')
     path = output / 'report.md'
     path.write_text('\n'.join(lines) + '\n')
     return path

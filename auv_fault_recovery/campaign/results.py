@@ -21,8 +21,10 @@ line (a crash mid-write) is cut off when the table is opened again; when a scena
 more than once (rerun with --retry-errors), the last row counts.
 
 Columns: the scenario's (grid.ScenarioSpec.table_fields), the flight result's standard fields
-(RESULT_COLUMNS), `extra` (JSON of any further fields the flight returns) and the bookkeeping
-of the run (`task_s`, `worker`), which with `compute_s` differ between runs and are left out of
+(RESULT_COLUMNS, `error` being what the flight itself reports, e.g. a failed recovery),
+`exception` (what the flight raised: such a scenario has no result and is left out of the
+shares), `extra` (JSON of any further fields the flight returns) and the bookkeeping of the run
+(`task_s`, `worker`), which with `compute_s` differ between runs and are left out of
 comparisons (comparable_rows).
 """
 
@@ -39,7 +41,7 @@ SCENARIO_COLUMNS = (
     'current_north', 'current_east', 'command_noise_std', 'variant', 'overrides')
 RESULT_COLUMNS = ('final_error_m', 'time_to_near_s', 'reached', 'feasible', 'replans',
                   'strategy', 'compute_s', 'error')
-RUN_COLUMNS = ('extra', 'task_s', 'worker')
+RUN_COLUMNS = ('exception', 'extra', 'task_s', 'worker')
 COLUMNS = SCENARIO_COLUMNS + RESULT_COLUMNS + RUN_COLUMNS
 # What differs between two runs of the same scenario: timings and placement.
 NONDETERMINISTIC_COLUMNS = ('compute_s', 'task_s', 'worker')
@@ -56,14 +58,16 @@ def _cell(value) -> str:
     return '' if value is None else str(value)
 
 
-def make_row(fields: dict, result: dict, task_s: float, worker: str) -> dict:
-    """Return a table row (all strings) from scenario fields and a flight result mapping."""
+def make_row(fields: dict, result: dict, task_s: float, worker: str,
+             exception: str = '') -> dict:
+    """Return a table row (all strings): scenario fields, flight result, what raised."""
     row = {name: _cell(fields.get(name)) for name in SCENARIO_COLUMNS}
     for name in RESULT_COLUMNS:
         row[name] = _cell(result.get(name))
     extra = {k: v for k, v in result.items()
              if k not in RESULT_COLUMNS and k not in SCENARIO_COLUMNS}
     row['extra'] = json.dumps(extra, sort_keys=True, default=str) if extra else ''
+    row['exception'] = exception
     row['task_s'] = _cell(float(task_s))
     row['worker'] = worker
     return row

@@ -36,6 +36,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 import dataclasses
 import importlib
+import inspect
 import json
 import logging
 import os
@@ -89,6 +90,12 @@ def flight_methods(path: str, wanted: tuple | None) -> tuple:
     return tuple(wanted)
 
 
+def flight_records_plans(path: str) -> bool:
+    """Return whether the flight function takes record_plans (the plan export hook)."""
+    _, function = import_flight(path)
+    return 'record_plans' in inspect.signature(function).parameters
+
+
 def _worker_name() -> str:
     try:
         from distributed import get_worker
@@ -108,7 +115,7 @@ def run_task(task: dict, flight_path: str, record_plans: bool = False) -> dict:
     """
     Fly one scenario (on a worker) and return its result fields, plans and timing.
 
-    Any exception of the flight becomes the `error` field: the campaign goes on.
+    Any exception of the flight becomes the `exception` field: the campaign goes on.
     """
     started = time.perf_counter()
     plans = []
@@ -123,10 +130,13 @@ def run_task(task: dict, flight_path: str, record_plans: bool = False) -> dict:
         for plan in getattr(result, 'plans', None) or ():
             plans.append(plan.as_dict() if hasattr(plan, 'as_dict') else dict(plan))
     except Exception as error:  # noqa: B902 - a scenario that raises is a result, not a crash
-        fields = {'method': task['method'], 'reached': False, 'feasible': None,
-                  'error': _error_text(error)}
+        fields = {'method': task['method'], 'reached': False, 'feasible': None}
+        plans, exception = [], _error_text(error)
+    else:
+        exception = ''
     return {'scenario_id': task['scenario_id'], 'result': fields, 'plans': plans,
-            'task_s': time.perf_counter() - started, 'worker': _worker_name()}
+            'exception': exception, 'task_s': time.perf_counter() - started,
+            'worker': _worker_name()}
 
 
 @contextmanager
@@ -164,23 +174,24 @@ class CampaignOutcome:
 
     @property
     def failed(self) -> int:
-        """Return the scenarios that raised (their row has an error)."""
-        return sum(1 for row in self.rows if row['error'])
+        """Return how many scenarios raised (their row holds an exception)."""
+        return sum(1 for row in self.rows if row['exception'])
 
     @property
     def flown(self) -> tuple:
         """Return the rows of scenarios that ran without error and were feasible."""
         return tuple(row for row in self.rows
-                     if not row['error'] and row['feasible'] != 'false')
+                     if not row['exception'] and row['feasible'] != 'false')
 
     @property
     def infeasible(self) -> int:
         """Return how many scenarios the flight marked infeasible: they are counted apart."""
-        return sum(1 for row in self.rows if not row['error'] and row['feasible'] == 'false')
+        return sum(1 for row in self.rows
+                   if not row['exception'] and row['feasible'] == 'false')
 
     @property
     def success(self) -> float:
-        """Return the share of feasible, error-free scenarios that reached the goal."""
+        """Return the share of the feasible scenarios that did not raise and reached the goal."""
         flown = self.flown
         return sum(as_bool(row['reached']) for row in flown) / len(flown) if flown else 0.0
 
@@ -197,9 +208,10 @@ def run_campaign(specs: list, flight_path: str, output: str | Path, client, *,
     """
     Fly the scenarios of `specs` not yet in output/results.csv on `client`; return all rows.
 
-    retry_errors: also fly again the scenarios whose row holds an error. record_plans: ask the
-    flight for the plans it computed and append them to output/plans.jsonl. on_row is called
-    with each new row once it is written (the tests use it to kill a worker mid-campaign).
+    retry_errors: also fly again the scenarios that raised (their row holds an exception).
+    record_plans: ask the flight for the plans it computed and append them to
+    output/plans.jsonl. on_row is called with each new row once it is written (the tests use
+    it to kill a worker mid-campaign).
     """
     from distributed import as_completed
     started = time.monotonic()
@@ -210,7 +222,7 @@ def run_campaign(specs: list, flight_path: str, output: str | Path, client, *,
         raise ValueError('campaign: scenario ids are not unique')
     earlier = {row['scenario_id']: row for row in read_rows(table_path)
                if row['scenario_id'] in wanted}
-    done = {sid for sid, row in earlier.items() if not (retry_errors and row['error'])}
+    done = {sid for sid, row in earlier.items() if not (retry_errors and row['exception'])}
     todo = [spec for spec in specs if spec.scenario_id not in done]
     progress = Progress(len(specs), resumed=len(done),
                         resumed_successes=sum(as_bool(earlier[s]['reached']) for s in done),
@@ -229,18 +241,19 @@ def run_campaign(specs: list, flight_path: str, output: str | Path, client, *,
                     outcome = future.result()
                 except Exception as error:  # noqa: B902 - lost to the cluster (KilledWorker)
                     outcome = {'result': {'method': spec.method, 'reached': False,
-                                          'feasible': None, 'error': _error_text(error)},
-                               'plans': [], 'task_s': 0.0, 'worker': ''}
+                                          'feasible': None},
+                               'exception': _error_text(error), 'plans': [], 'task_s': 0.0,
+                               'worker': ''}
                 future.release()
                 row = make_row(spec.table_fields(), outcome['result'], outcome['task_s'],
-                               outcome['worker'])
+                               outcome['worker'], outcome['exception'])
                 table.append(row)
                 if plans_stream is not None:
                     for plan in outcome['plans']:
                         plans_stream.write(json.dumps({'scenario_id': spec.scenario_id,
                                                        'plan': plan}) + '\n')
                     plans_stream.flush()
-                progress.update(as_bool(row['reached']), bool(row['error']))
+                progress.update(as_bool(row['reached']), bool(row['exception']))
                 if on_row is not None:
                     on_row(row)
         finally:
