@@ -171,8 +171,9 @@ def figure_closed_loop(path: Path, odometry: np.ndarray, events: dict, goal: Seq
     Plot the mock vehicle's recorded trajectory (nominal, fault, hold, recovery) and the plan.
 
     odometry: (N, 3) rows (sim time s, x, y). events: name -> sim time (fault_injected,
-    fault_detected, plan_start, done; missing ones are skipped). The time axis shows sim time
-    minus time_offset (the mission start); replan_starts: sim times at which a replan took over.
+    fault_detected, plan_start, end: of the recovery or of the mission; missing ones are
+    skipped). The time axis shows sim time minus time_offset (the mission start);
+    replan_starts: sim times at which a replan took over.
     """
     plt = _pyplot()
     odometry = np.asarray(odometry, dtype=float)
@@ -181,9 +182,10 @@ def figure_closed_loop(path: Path, odometry: np.ndarray, events: dict, goal: Seq
     t, x, y = odometry[:, 0], odometry[:, 1], odometry[:, 2]
     fault = events.get('fault_injected', math.inf)
     start = events.get('plan_start', math.inf)
+    after_fault = 'fault: coast and hold while planning' if 'fault_detected' in events else \
+        'fault not isolated: nominal controller flies on'
     phases = (('nominal controller', t < fault, 'tab:blue'),
-              ('fault: coast and hold while planning', (t >= fault) & (t < start),
-               'tab:orange'),
+              (after_fault, (t >= fault) & (t < start), 'tab:orange'),
               ('recovery policy', t >= start, 'tab:green'))
     for label, mask, colour in phases:
         if np.any(mask):
@@ -210,7 +212,7 @@ def figure_closed_loop(path: Path, odometry: np.ndarray, events: dict, goal: Seq
     ax_d.axhline(tolerance, color='r', linestyle=':', linewidth=0.8,
                  label=f'epsilon {tolerance:g} m')
     for name, colour in (('fault_injected', 'r'), ('fault_detected', 'm'),
-                         ('plan_start', 'g'), ('done', 'b')):
+                         ('plan_start', 'g'), ('end', 'b')):
         when = events.get(name)
         if when is not None and math.isfinite(when):
             ax_d.axvline(when - time_offset, color=colour, linewidth=0.8,

@@ -183,7 +183,9 @@ def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
         horizon = float(record['recovery_parameters']['horizon_s'])
         lead = (float(record['recovery_parameters']['deadline_s']) +
                 float(record['recovery_parameters']['start_margin_s']))
-        expected_wall = (args.fault_time + horizon + 5.0) / args.rtf + lead + 10.0
+        # A busy machine runs the clock slower than asked: expect the rate it measured.
+        expected_rate = min(args.rtf, rate) if math.isfinite(rate) and rate > 0.0 else args.rtf
+        expected_wall = (args.fault_time + horizon + 5.0) / expected_rate + lead + 10.0
         timeout = args.timeout if args.timeout is not None else 3.0 * expected_wall + 60.0
         run_deadline = time.monotonic() + timeout
         detected = None

@@ -69,7 +69,7 @@ def _event_times(record: dict, result: dict) -> dict:
     events = {'fault_injected': record.get('fault_injected_s'),
               'fault_detected': record.get('fault_detected_s'),
               'plan_start': result.get('plan_start_s'),
-              'done': result.get('plan_end_s', result.get('mission_end_s'))}
+              'end': result.get('plan_end_s', result.get('mission_end_s'))}
     return {k: float(v) for k, v in events.items() if v is not None and math.isfinite(v)}
 
 
