@@ -31,6 +31,7 @@ from auv_fault_recovery.core._kernel_passes import PASSES_DIGEST, record_state
 from auv_fault_recovery.core._kernel_passes import rigid_body_pass, thruster_pass
 from auv_fault_recovery.core.rollout_setup import ROLE_DEPTH_HOLD, ROLE_DRIVEN
 from auv_fault_recovery.core.rollout_setup import RolloutResult, RolloutSetup
+from auv_fault_recovery.core.uncertainty import ModelPerturbation
 import numba
 import numpy as np
 
@@ -187,8 +188,31 @@ def model_constants(setup: RolloutSetup) -> dict:
     }
 
 
-def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None,
-        record: bool) -> RolloutResult:
+def perturbation_rows(setup: RolloutSetup, perturbation: ModelPerturbation | None,
+                      candidates: int) -> dict:
+    """
+    Return the per-run rows of the passes for S candidates, by the kernels' names.
+
+    thrust_scale, added_mass_scale, damping_scale (S,) and current_ned (3, S): the setup's
+    current plus each run's (rigid_body_pass takes its three rows). None: ones, the setup's
+    current in every column.
+    """
+    if perturbation is None:
+        perturbation = ModelPerturbation.nominal(candidates)
+    elif perturbation.runs != candidates:
+        raise ValueError(f'perturbation has {perturbation.runs} runs, thetas {candidates} '
+                         f'candidates (use ModelPerturbation.tile for common random numbers)')
+    current = np.asarray(setup.current, dtype=float) + perturbation.current_ned
+    return {
+        'thrust_scale': np.ascontiguousarray(perturbation.thrust_scale, dtype=float),
+        'added_mass_scale': np.ascontiguousarray(perturbation.added_mass_scale, dtype=float),
+        'damping_scale': np.ascontiguousarray(perturbation.damping_scale, dtype=float),
+        'current_ned': np.ascontiguousarray(current.T),
+    }
+
+
+def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None, record: bool,
+        perturbation: ModelPerturbation | None = None) -> RolloutResult:
     """Run the kernel for S parameter vectors; see rollout.batched_rollout."""
     thetas = np.asarray(thetas, dtype=float)
     if thetas.ndim == 1:
@@ -216,15 +240,15 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None,
     time_to_target = np.empty(candidates)
     final = np.empty((candidates, size))
     c = model_constants(setup)
-    ones = np.ones(candidates)
+    rows = perturbation_rows(setup, perturbation, candidates)
     _rollout(np.array(setup.start), np.ascontiguousarray(thetas.T), c['features'], c['roles'],
              c['param_offset'], c['depth_sign'], c['command_lo'], c['command_hi'], c['stuck'],
              c['stuck_value'], c['thrust_gain'], c['lag'], c['allocation_t'], c['m_rb'],
              c['added_mass'], c['lin'], c['quad'], c['net_weight'], c['moment_arm'], c['kp'],
              c['kd'], setup.dt, np.array(setup.target), np.array(setup.target_velocity),
-             setup.velocity_weight, setup.tolerance, noise_t, noise is not None, ones, ones,
-             ones, np.zeros((3, candidates)), record, states, commands, cost, time_to_target,
-             final)
+             setup.velocity_weight, setup.tolerance, noise_t, noise is not None,
+             rows['thrust_scale'], rows['added_mass_scale'], rows['damping_scale'],
+             rows['current_ned'], record, states, commands, cost, time_to_target, final)
     return RolloutResult(cost=cost, time_to_target=time_to_target, final_state=final,
                          states=states if record else None,
                          commands=commands if record else None)

@@ -137,15 +137,30 @@ def kinetic_energy(mass_matrix: np.ndarray, nu: np.ndarray) -> float:
     return 0.5 * float(nu @ mass_matrix @ nu)
 
 
+def current_acceleration(nu: np.ndarray, current_body: np.ndarray) -> np.ndarray:
+    """
+    Return nu_c_dot = [-omega x nu_c; 0], how a current constant in NED changes in the body.
+
+    nu_c = R^T v_c with v_c fixed: d/dt (R^T v_c) = (R S(omega))^T v_c = -omega x R^T v_c
+    (R_dot = R S(omega), Fossen 2011, eq. 2.49).
+    """
+    return np.concatenate([-cross3(np.asarray(nu)[3:], np.asarray(current_body)), np.zeros(3)])
+
+
 def body_acceleration(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.ndarray,
                       current_body: np.ndarray | None = None) -> np.ndarray:
     """
-    Return nu_dot = M^-1 (tau - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g(eta)).
+    Return nu_dot = M^-1 (tau - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g + M_A nu_c_dot).
 
-    nu_r = nu - nu_c is the velocity relative to a current nu_c (body frame, irrotational).
-    Without a current C_RB + C_A = C(nu) of M = M_RB + M_A. The current's own acceleration
-    (M_A d/dt nu_c, which only rotates with the vehicle) is neglected, as is usual for slow
-    vehicles (Fossen 2011, Sec. 10.3).
+    nu is the body velocity over ground, nu_r = nu - nu_c the velocity relative to a current
+    nu_c = [R^T v_c; 0] (v_c constant and irrotational in NED, given here in the body frame).
+    The rigid body sees nu, the hydrodynamic terms see nu_r (Fossen 2011, eqs. 10.1-10.2):
+    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r + g = tau, and
+    M_A nu_r_dot = M_A nu_dot - M_A nu_c_dot with nu_c_dot = -omega x nu_c (the current turns in
+    the body while the vehicle turns; current_acceleration), which gives the line above. It is
+    kept, as Fossen's PythonVehicleSimulator (remus100.py) keeps it: leaving it out moved the
+    vehicle 0.069 m in 60 s at 0.05 m/s while turning, 0.41 m at 0.3 m/s (issue #11).
+    Without a current C_RB + C_A = C(nu) of M = M_RB + M_A.
     """
     linear = np.asarray(vehicle.linear_damping)
     quadratic = np.asarray(vehicle.quadratic_damping)
@@ -156,7 +171,8 @@ def body_acceleration(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.nd
         nu_r = nu - np.concatenate([current_body, np.zeros(3)])
         hydro = coriolis_matrix(vehicle.rigid_body_mass_matrix, nu) @ nu + \
             coriolis_matrix(vehicle.added_mass_matrix, nu_r) @ nu_r + \
-            damping_matrix(linear, quadratic, nu_r) @ nu_r
+            damping_matrix(linear, quadratic, nu_r) @ nu_r - \
+            vehicle.added_mass_matrix @ current_acceleration(nu, current_body)
     return vehicle.inverse_mass_matrix @ (tau - hydro - restoring)
 
 
@@ -165,13 +181,15 @@ def velocity_step(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.ndarra
     """
     Return nu_{k+1} of one step with the damping taken implicitly.
 
-    (M + dt D(nu_r,k)) nu_{k+1} = M nu_k + dt (tau - C nu_k - g + D(nu_r,k) nu_c).
+    (M + dt D(nu_r,k)) nu_{k+1} = M nu_k + dt (tau - C_RB(nu_k) nu_k - C_A(nu_r,k) nu_r,k - g
+                                              + D(nu_r,k) nu_c + M_A nu_c_dot(nu_k)),
+    the terms of body_acceleration (current_body: R(q_k)^T v_c; None: no current).
 
     The rotational inertia of Girona 500 (8 kg m^2, no rotational added mass) against its
     angular damping (130 N m s/rad plus 180 |p|) has a time constant below 0.07 s: explicit
     Euler at dt = 0.1 s diverges. Taking the (diagonal) damping at the new velocity, with its
     coefficient from the old one, is unconditionally stable for it and costs one 6 x 6 solve.
-    Coriolis and restoring terms stay explicit: they are slow at these speeds.
+    Coriolis, restoring and current terms stay explicit: they are slow at these speeds.
     """
     linear = np.asarray(vehicle.linear_damping)
     quadratic = np.asarray(vehicle.quadratic_damping)
@@ -183,7 +201,8 @@ def velocity_step(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.ndarra
         nu_current = np.concatenate([current_body, np.zeros(3)])
         nu_r = nu - nu_current
         explicit = coriolis_matrix(vehicle.rigid_body_mass_matrix, nu) @ nu + \
-            coriolis_matrix(vehicle.added_mass_matrix, nu_r) @ nu_r
+            coriolis_matrix(vehicle.added_mass_matrix, nu_r) @ nu_r - \
+            vehicle.added_mass_matrix @ current_acceleration(nu, current_body)
     damping = damping_matrix(linear, quadratic, nu - nu_current)
     rhs = mass @ nu + dt * (tau - explicit - restoring + damping @ nu_current)
     return np.linalg.solve(mass + dt * damping, rhs)

@@ -26,7 +26,11 @@ One rollout step, in order (t_k = k dt):
   5. thrust f_j = alpha_j sign_j max_thrust_j |s_j| s_j and tau = B f;
   6. semi-implicit Euler: nu_{k+1} from (M + dt D(nu_k)) nu_{k+1} = M nu_k + dt (tau - C nu_k
      - g(eta_k)) (damping implicit, see dynamics.velocity_step), then eta_{k+1} from nu_{k+1}
-     (position by R(q_k), quaternion by 1/2 T(q_k) omega, renormalised).
+     (position by R(q_k), quaternion by 1/2 T(q_k) omega, renormalised). In a current
+     (RolloutSetup.current, plus a run's own in a ModelPerturbation) nu stays the velocity over
+     ground and the added-mass, damping and M_A nu_c_dot terms see nu - nu_c
+     (dynamics.velocity_step); a perturbation also scales the run's damping, thrust and added
+     mass (uncertainty.perturbed_vehicle).
 
 Cost, the paper's eq. (2) with the sum over steps weighted by dt (a Riemann sum, so that J does
 not depend on the step size; with dt = 0.1 s it is the paper's sum scaled by 0.1):
@@ -46,6 +50,7 @@ from auv_fault_recovery.core.rollout_setup import initial_state  # noqa: F401
 from auv_fault_recovery.core.rollout_setup import ROLE_DEPTH_HOLD, ROLE_DRIVEN
 from auv_fault_recovery.core.rollout_setup import ROLE_IDLE  # noqa: F401
 from auv_fault_recovery.core.rollout_setup import RolloutResult, RolloutSetup
+from auv_fault_recovery.core.uncertainty import ModelPerturbation, perturbed_vehicle
 from auv_fault_recovery.core.vehicle import VehicleConfig
 import numpy as np
 
@@ -142,14 +147,37 @@ def hold_commands(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
     return command
 
 
-def reference_rollout(setup: RolloutSetup, theta: np.ndarray,
-                      noise: np.ndarray | None = None) -> RolloutResult:
+def run_model(setup: RolloutSetup, perturbation: ModelPerturbation | None = None) -> tuple:
+    """
+    Return (vehicle, current_ned) one run flies: the setup's model, perturbed, in its water.
+
+    perturbation: None or a single run (ModelPerturbation with S = 1, e.g. .row(i)).
+    current_ned: setup.current plus the run's current, or None when that is zero.
+    """
+    current = np.array(setup.current, dtype=float)
+    vehicle = setup.vehicle
+    if perturbation is not None:
+        if perturbation.runs != 1:
+            raise ValueError(f'a single run needs a one-row perturbation, got '
+                             f'{perturbation.runs} rows (use .row(i))')
+        vehicle = perturbed_vehicle(vehicle, float(perturbation.damping_scale[0]),
+                                    float(perturbation.thrust_scale[0]),
+                                    float(perturbation.added_mass_scale[0]))
+        current = current + perturbation.current_ned[0]
+    return vehicle, (current if np.any(current != 0.0) else None)
+
+
+def reference_rollout(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray | None = None,
+                      perturbation: ModelPerturbation | None = None) -> RolloutResult:
     """
     Simulate one policy with a plain loop over time: the oracle of the batched path.
 
     noise: optional (K, n) command noise, added before saturation.
+    perturbation: optional single-run model perturbation (S = 1, e.g. perturbation.row(i)):
+        the run flies run_model(setup, perturbation), in setup.current plus its current.
     """
     theta = np.asarray(theta, dtype=float).reshape(len(setup.driven), setup.basis.size)
+    vehicle, current = run_model(setup, perturbation)
     n = setup.vehicle.thruster_count
     steps = setup.steps
     features = setup.features()
@@ -172,8 +200,8 @@ def reference_rollout(setup: RolloutSetup, theta: np.ndarray,
                 command[j] = depth_hold_command(setup, state, j)
         if noise is not None:
             command = command + noise[k]
-        applied.append(saturate(setup.vehicle, setup.faults, command))
-        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
+        applied.append(saturate(vehicle, setup.faults, command))
+        state = simulate_step(vehicle, setup.faults, state, command, setup.dt, current)
         states.append(state)
     if np.linalg.norm(state[:2] - target) <= setup.tolerance and math.isinf(time_to_target):
         time_to_target = steps * setup.dt
@@ -193,12 +221,15 @@ def command_noise(setup: RolloutSetup, runs: int, sigma: float, seed: int) -> np
 
 
 def batched_rollout(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None = None,
-                    record: bool = False) -> RolloutResult:
+                    record: bool = False,
+                    perturbation: ModelPerturbation | None = None) -> RolloutResult:
     """
     Simulate S policies at once with the compiled kernel; same physics as the reference.
 
     thetas: (S, P). noise: optional (S, K, n). record: also return states and commands.
-    The kernel releases the GIL.
+    perturbation: optional per-run model factors and current (S rows; uncertainty.py), the
+    current added to setup.current; common random numbers across candidates by
+    perturbation.tile. The kernel releases the GIL.
     """
     from auv_fault_recovery.core import _kernel     # numba loads on first use only
-    return _kernel.run(setup, thetas, noise, record)
+    return _kernel.run(setup, thetas, noise, record, perturbation)

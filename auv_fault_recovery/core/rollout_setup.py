@@ -70,6 +70,10 @@ class RolloutSetup:
     # is exactly representable (theta unchanged) and seeds the search as it is.
     basis_horizon: float | None = None     # T of the Fourier basis, s; None = horizon
     basis_offset: float = 0.0              # policy time at step 0, s
+    # The constant water current (north, east, down) the planning model assumes, m/s (the
+    # recovery fills it from a disturbance estimate); the state's nu stays the velocity over
+    # ground, the hydrodynamic terms see nu - nu_c (rollout.simulate_step's current_ned).
+    current: tuple = (0.0, 0.0, 0.0)
     roles: tuple = field(init=False)
 
     def __post_init__(self) -> None:
@@ -84,7 +88,7 @@ class RolloutSetup:
         if abs(np.linalg.norm(start[3:7]) - 1.0) > 1e-6:
             raise ValueError('start quaternion must have unit norm')
         object.__setattr__(self, 'start', tuple(start))
-        for name, length in (('target', 2), ('target_velocity', 2)):
+        for name, length in (('target', 2), ('target_velocity', 2), ('current', 3)):
             value = np.asarray(getattr(self, name), dtype=float)
             if value.shape != (length,) or not np.all(np.isfinite(value)):
                 raise ValueError(f'{name} must be {length} finite numbers, got '
@@ -169,7 +173,7 @@ class RolloutSetup:
         fields = {name: getattr(self, name) for name in (
             'vehicle', 'faults', 'start', 'target', 'horizon', 'dt', 'velocity_weight',
             'target_velocity', 'tolerance', 'basis_order', 'driven', 'basis_horizon',
-            'basis_offset')}
+            'basis_offset', 'current')}
         if 'faults' in changes and 'driven' not in changes:
             fields['driven'] = None
         fields.update(changes)

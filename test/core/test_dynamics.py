@@ -17,7 +17,7 @@
 import dataclasses
 import math
 
-from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core import dynamics, rollout
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.rollout import initial_state, thruster_forces
 from auv_fault_recovery.core.vehicle import VehicleConfig
@@ -318,3 +318,130 @@ def test_initial_state_layout_and_validation(vehicle: VehicleConfig) -> None:
         initial_state(vehicle, velocity=(0.0,) * 5)
     with pytest.raises(ValueError):
         initial_state(vehicle, rotor_speeds=[0.0] * (N + 1))
+
+
+# --- A water current (Fossen 2011, Sec. 10.3) -----------------------------------------------
+
+def rotation_exponential(omega: np.ndarray, t: float) -> np.ndarray:
+    """Return exp(t S(omega)) by Rodrigues' formula: R(t) = R(0) exp(t S(omega))."""
+    angle = np.linalg.norm(omega) * t
+    axis = omega / np.linalg.norm(omega)
+    k = dynamics.skew(axis)
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * k @ k
+
+
+@pytest.fixture
+def anisotropic(vehicle: VehicleConfig) -> VehicleConfig:
+    """Return the vehicle with a different added mass on every axis, rotations included."""
+    return dataclasses.replace(vehicle, added_mass=(30.0, 60.0, 80.0, 2.0, 4.0, 6.0))
+
+
+def test_body_acceleration_in_a_current_solves_the_relative_velocity_equation(
+        anisotropic: VehicleConfig) -> None:
+    # Fossen's model in a current constant in NED, written out independently here: the rigid
+    # body in nu (Newton-Euler, eqs. 3.19, 3.29), the added mass in nu_r = nu - [R^T v_c; 0]
+    # (C_A of a diagonal M_A, eq. 6.43), and nu_r_dot taken by a central difference along the
+    # motion (R turns as R exp(t S(omega))) instead of from a formula for nu_c_dot:
+    # M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r + g = tau.
+    model = anisotropic
+    rng = np.random.default_rng(21)
+    m = model.mass
+    r_g = np.array(model.center_of_gravity)
+    inertia_origin = model.rigid_body_mass_matrix[3:, 3:]
+    added = np.array(model.added_mass)
+    linear = np.array(model.linear_damping)
+    quadratic = np.array(model.quadratic_damping)
+    h = 1e-5
+    for _ in range(30):
+        nu = random_nu(rng)
+        current_ned = rng.uniform(-0.5, 0.5, 3)
+        rotation = dynamics.quaternion_to_rotation(
+            dynamics.euler_to_quaternion(*rng.uniform(-0.5, 0.5, 3)))
+        tau = rng.normal(0.0, 50.0, 6)
+        restoring = dynamics.restoring_forces(rotation, model.weight, model.buoyancy, r_g,
+                                              np.array(model.center_of_buoyancy))
+        nu_dot = dynamics.body_acceleration(model, nu, tau, restoring, rotation.T @ current_ned)
+
+        def relative(t: float) -> np.ndarray:
+            turned = rotation @ rotation_exponential(nu[3:], t)
+            return nu + t * nu_dot - np.concatenate([turned.T @ current_ned, np.zeros(3)])
+
+        nu_r = relative(0.0)
+        nu_r_dot = (relative(h) - relative(-h)) / (2.0 * h)
+        v1, w = nu[:3], nu[3:]
+        rigid_force = m * (nu_dot[:3] + np.cross(nu_dot[3:], r_g) + np.cross(w, v1) +
+                           np.cross(w, np.cross(w, r_g)))
+        rigid_moment = inertia_origin @ nu_dot[3:] + np.cross(w, inertia_origin @ w) + \
+            m * np.cross(r_g, nu_dot[:3] + np.cross(w, v1))
+        a_added = added[:3] * nu_r[:3]
+        b_added = added[3:] * nu_r[3:]
+        coriolis_added = np.concatenate([np.cross(w, a_added),
+                                         np.cross(nu_r[:3], a_added) + np.cross(w, b_added)])
+        residual = np.concatenate([rigid_force, rigid_moment]) + added * nu_r_dot + \
+            coriolis_added + (linear + quadratic * np.abs(nu_r)) * nu_r + restoring - tau
+        np.testing.assert_allclose(residual, 0.0, atol=1e-6 * np.abs(tau).max())
+
+
+def test_a_zero_current_is_no_current(anisotropic: VehicleConfig) -> None:
+    rng = np.random.default_rng(22)
+    for _ in range(20):
+        nu, tau, restoring = random_nu(rng), rng.normal(0.0, 50.0, 6), rng.normal(0.0, 5.0, 6)
+        np.testing.assert_allclose(
+            dynamics.body_acceleration(anisotropic, nu, tau, restoring, np.zeros(3)),
+            dynamics.body_acceleration(anisotropic, nu, tau, restoring), rtol=1e-12,
+            atol=1e-12)
+        np.testing.assert_allclose(
+            dynamics.velocity_step(anisotropic, nu, tau, restoring, 0.1, np.zeros(3)),
+            dynamics.velocity_step(anisotropic, nu, tau, restoring, 0.1), rtol=1e-12,
+            atol=1e-12)
+
+
+def test_current_acceleration_is_the_turning_of_a_fixed_ned_vector() -> None:
+    rng = np.random.default_rng(23)
+    for _ in range(20):
+        nu = random_nu(rng)
+        current_ned = rng.uniform(-0.5, 0.5, 3)
+        rotation = dynamics.quaternion_to_rotation(
+            dynamics.euler_to_quaternion(*rng.uniform(-1.0, 1.0, 3)))
+        h = 1e-6
+        body = [(rotation @ rotation_exponential(nu[3:], t)).T @ current_ned for t in (-h, h)]
+        expected = (body[1] - body[0]) / (2.0 * h)
+        got = dynamics.current_acceleration(nu, rotation.T @ current_ned)
+        np.testing.assert_allclose(got[:3], expected, atol=1e-8)
+        np.testing.assert_array_equal(got[3:], 0.0)
+
+
+def test_velocity_step_tends_to_body_acceleration_in_a_current(
+        anisotropic: VehicleConfig) -> None:
+    # The step and the continuous model hold the same terms: (nu_1 - nu_0) / dt -> nu_dot.
+    rng = np.random.default_rng(24)
+    nu, tau, restoring = random_nu(rng), rng.normal(0.0, 50.0, 6), rng.normal(0.0, 5.0, 6)
+    current_body = rng.uniform(-0.5, 0.5, 3)
+    nu_dot = dynamics.body_acceleration(anisotropic, nu, tau, restoring, current_body)
+    errors = []
+    for dt in (1e-5, 1e-6):
+        step = dynamics.velocity_step(anisotropic, nu, tau, restoring, dt, current_body)
+        errors.append(np.abs((step - nu) / dt - nu_dot).max())
+    assert errors[1] < 0.2 * errors[0]                   # first order in dt ...
+    assert errors[1] < 1e-3 * np.abs(nu_dot).max()       # ... towards the same nu_dot
+
+
+def test_a_turning_vehicle_drifts_with_the_water(vehicle: VehicleConfig) -> None:
+    # Moving with the water (nu_r = 0) while yawing under a pure yaw moment is an exact
+    # solution: no relative flow, so no hydrodynamic force, and the rigid body's C_RB balances
+    # the turning of its velocity. Without M_A nu_c_dot the added mass would push it off (the
+    # term the issue found missing: 1.5 m over 30 s here). The path converges to the water's
+    # as dt -> 0, at first order.
+    faults = FaultState.healthy(N)
+    current_ned = np.array([0.3, 0.0, 0.0])
+    yaw = np.zeros(N)
+    yaw[[SURGE_PORT, SURGE_STARBOARD]] = 0.5, -0.5      # opposite thrusts: a pure yaw moment
+    errors = []
+    for dt in (0.1, 0.01):
+        state = initial_state(vehicle, velocity=(0.3, 0.0, 0.0, 0.0, 0.0, 0.0))
+        for _ in range(int(round(30.0 / dt))):
+            state = rollout.simulate_step(vehicle, faults, state, yaw, dt, current_ned)
+        assert abs(dynamics.quaternion_to_euler(state[3:7])[2]) > 1.0     # it did turn
+        errors.append(np.linalg.norm(state[:3] - 30.0 * current_ned))
+    assert errors[1] < 0.2 * errors[0]
+    assert errors[0] < 0.01 * 30.0 * np.linalg.norm(current_ned)
