@@ -37,10 +37,13 @@ the node's 0.8 s deadline bought 281 generations in the default demo on this 2-c
 (README) and 190 on a loaded one; a fixed budget makes a flight a function of its scenario
 and seed only, so that a campaign gives the same table on a laptop and on a cluster.
 
-Methods: 'none' (the nominal controller keeps commanding as if healthy), 'reallocation' (the
-nominal controller's allocation without the failed thrusters), 'top1' (the DE policy best in
-the noiseless model, open loop, no replan), 'paper' (the covariance-selected policy, open
-loop, no replan: the paper's method), 'recovery' (the node's defaults).
+Methods: 'none' (the nominal controller keeps commanding as if healthy), 'pinv' (the nominal
+controller's pseudo-inverse allocation without the failed thrusters: the demo's old
+re-allocation baseline), and the executive with one strategy forced and no replan:
+'reallocation' (feedback.ReallocationFeedback), 'tracking' (the best DE plan tracked by
+feedback), 'top1' (the DE policy best in the noiseless model, open loop), 'paper' (the
+covariance-selected policy, open loop: the paper's method); and 'recovery' (the node's
+defaults: the portfolio's robustness selection, replanning).
 """
 
 from dataclasses import dataclass, replace
@@ -59,7 +62,7 @@ import numpy as np
 
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
 STARTS = ('rest', 'cruising')
-METHODS = ('none', 'reallocation', 'top1', 'paper', 'recovery')
+METHODS = ('none', 'pinv', 'reallocation', 'tracking', 'top1', 'paper', 'recovery')
 START_POSITION = (0.0, 0.0, 5.0)
 CRUISE_S = 4.5             # the demo's fault time: 3 m short of a goal 5 m ahead
 NEAR_M = 0.2               # the predecessors' success radius
@@ -70,6 +73,8 @@ LINEAR_VELOCITY_NOISE = 0.005
 ANGULAR_VELOCITY_NOISE = 0.002
 NO_REPLANS = {'replan_period_s': 0.0, 'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0}
 METHOD_PARAMETERS = {
+    'reallocation': {'strategy': 'reallocation', **NO_REPLANS},
+    'tracking': {'strategy': 'tracking', **NO_REPLANS},
     'top1': {'strategy': 'top1', **NO_REPLANS},
     'paper': {'strategy': 'paper', **NO_REPLANS},
     'recovery': {},
@@ -254,7 +259,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
             settings.planner.search, deadline_s=math.inf))
         settings = replace(settings, planner=planner)
         executive = RecoveryExecutive(model, settings, library_size=0)
-    elif method == 'reallocation':
+    elif method == 'pinv':
         pilot = NominalController.for_faults(model, faults)
     lead = (values['deadline_s'] + values['start_margin_s'])
     end_s = known_s + lead + values['horizon_s']
@@ -314,8 +319,9 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
             time_to_near = t + dt - fault_s
     final_error = float(np.linalg.norm(state[:2] - goal[:2]))
     replans = executive.status(end_s)['replans'] if executive is not None else 0
-    strategy = {'none': 'nominal', 'reallocation': 'reallocation'}.get(method,
-                                                                       values['strategy'])
+    strategy = {'none': 'nominal', 'pinv': 'pinv'}.get(method, values['strategy'])
+    if executive is not None and executive.active is not None:
+        strategy = executive.active.plan.strategy_label or strategy
     error = ''
     if executive is not None and executive.mode == 'failed':
         error = executive.reason

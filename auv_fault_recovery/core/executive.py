@@ -53,6 +53,7 @@ import threading
 from typing import Any, Callable
 
 from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core import portfolio
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
     RecoveryPlan
@@ -115,39 +116,65 @@ class ExecutiveSettings:
         return dict(self.setup_args)['dt']
 
 
-@dataclass(frozen=True)
+@dataclass
 class ActivePlan:
-    """A plan that flies (or will) from start_s on the node clock."""
+    """A plan that flies (or will) from start_s on the node clock, whatever its strategy."""
 
     plan: RecoveryPlan
     start_s: float
     kind: str                 # 'plan', 'replan' or 'update': how it came to be
+    _law: Any = field(default=None, repr=False)   # the feedback law, built on first use
 
     @property
     def end_s(self) -> float:
         """Return when its horizon ends, node clock."""
         return self.start_s + self.plan.setup.horizon
 
-    def driven_command(self, now: float) -> np.ndarray | None:
+    def command(self, now: float, state: np.ndarray, hold: np.ndarray) -> np.ndarray | None:
         """
-        Return the commands of the driven thrusters at `now`, or None outside the horizon.
+        Return the full command at `now` (hold = the safe hold's), or None past the horizon.
 
-        The command of the plan's step k, held over [t_k, t_k + dt) as the planning model
-        holds it: sampling the continuous policy at the timer's phase instead would shift
-        every step by up to one control period.
+        Open loop: the command of the plan's step k, held over [t_k, t_k + dt) as the
+        planning model holds it (sampling the continuous policy at the timer's phase instead
+        would shift every step by up to one control period), on the driven thrusters, the
+        hold on the others. Feedback: the law, from the odometry, on every thruster.
         """
         setup = self.plan.setup
         t = now - self.start_s
         if not 0.0 <= t < setup.horizon:
             return None
+        if self.plan.strategy != 'open_loop':
+            if self._law is None:
+                self._law = self.plan.feedback.controller(setup.vehicle, setup.faults)
+            return self._law.command(t, state)
         k = min(setup.steps - 1, int(math.floor(t / setup.dt + 1e-9)))
-        return self.plan.driven_commands(k * setup.dt)
+        command = np.array(hold)
+        command[list(setup.driven)] = self.plan.driven_commands(k * setup.dt)
+        return command
 
     def predicted_position(self, now: float) -> np.ndarray:
         """Return the (x, y) the plan predicts for `now` (its end point after the horizon)."""
         states = self.plan.predicted_states
         k = int(round((now - self.start_s) / self.plan.setup.dt))
         return states[min(len(states) - 1, max(0, k)), :2]
+
+
+def predict_flight(plan: RecoveryPlan, setup: RolloutSetup, state: np.ndarray,
+                   plan_time: float, duration: float) -> np.ndarray:
+    """
+    Return the state after `duration` s of flying `plan` from plan time `plan_time` on.
+
+    setup: the plan's setup, or one with other faults (a refined estimate). Open loop as
+    receding_horizon.predict_under_plan; a feedback strategy with a fresh copy of its law.
+    """
+    if plan.strategy == 'open_loop':
+        return predict_under_plan(setup, plan.theta, state, plan_time, duration)
+    law = plan.feedback.controller(setup.vehicle, setup.faults)
+    state = np.array(state, dtype=float)
+    for k in range(max(0, int(round(duration / setup.dt)))):
+        command = law.command(plan_time + k * setup.dt, state)
+        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
+    return state
 
 
 @dataclass
@@ -171,6 +198,25 @@ def same_failed_thrusters(old: FaultState, new: FaultState) -> bool:
     return (old.thruster_count == new.thruster_count and not old.is_healthy and
             all((old.kind(i) == 'healthy') == (new.kind(i) == 'healthy')
                 for i in range(old.thruster_count)))
+
+
+def choose_strategy(plan: RecoveryPlan, settings: ExecutiveSettings) -> RecoveryPlan:
+    """
+    Return what flies, by the strategy setting, from the DE plan (paper's selection).
+
+    paper: the covariance-selected policy, open loop; top1: the noiselessly best policy;
+    auto: the robustness selection over the whole portfolio (core/portfolio.py);
+    reallocation, tracking: the best of that kind by the same table.
+    """
+    if settings.strategy in ('paper', 'top1'):
+        flown = plan if settings.strategy == 'paper' else select_top1(plan)
+        return dataclasses.replace(flown, strategy_label=f'policy {flown.selected_rank}')
+    kinds = portfolio.KINDS if settings.strategy == 'auto' else (settings.strategy,)
+    chosen = settings.planner
+    outcome = portfolio.score_portfolio(plan, chosen.noise_runs, chosen.noise_std,
+                                        chosen.noise_seed, chosen.alpha,
+                                        chosen.covariance_metric, chosen.near_m, kinds)
+    return portfolio.fly_selection(plan, outcome)
 
 
 def select_top1(plan: RecoveryPlan) -> RecoveryPlan:
@@ -350,14 +396,14 @@ class RecoveryExecutive:
             command = hold_commands(self.vehicle, self._faults, odometry[1], self._hold_depth)
         active = self._active
         if self.mode == 'executing' and active is not None:
-            driven = active.driven_command(now)
-            if driven is None and now - active.start_s >= active.plan.setup.horizon and \
+            flown = None if odometry is None else active.command(now, odometry[1], command)
+            if flown is None and now - active.start_s >= active.plan.setup.horizon and \
                     not self.busy():
                 self._set_mode('done', f'plan finished; distance to goal '
                                f'{self.distance_to_goal():.3f} m')
                 return np.zeros(self._n)
-            if driven is not None:
-                command[list(active.plan.setup.driven)] = driven
+            if flown is not None:
+                command = flown
                 if not self.busy():
                     self._check_replan(now, active)
         return command
@@ -380,7 +426,8 @@ class RecoveryExecutive:
         if self._active is not None:
             payload['selected_rank'] = self._active.plan.selected_rank
             payload['plan_time_s'] = now - self._first_start_s
-            payload['strategy'] = self.settings.strategy
+            payload['strategy'] = self._active.plan.strategy
+            payload['strategy_label'] = self._active.plan.strategy_label
         return payload
 
     # Planning ---------------------------------------------------------------------------
@@ -411,12 +458,12 @@ class RecoveryExecutive:
 
     def _plan_with(self, settings: ExecutiveSettings) -> Callable:
         """Return the planner call for a strategy setting (a snapshot for the worker)."""
-        planner, strategy = self.planner, settings.strategy
+        planner = self.planner
 
         def plan(setup, cancel, progress, initial):
             result = planner(setup, settings.planner, cancel=cancel, progress=progress,
                              initial=initial)
-            return select_top1(result) if strategy == 'top1' else result
+            return choose_strategy(result, settings)
         return plan
 
     def _request(self, now: float, kind: str, start_s: float, reason: str,
@@ -484,8 +531,8 @@ class RecoveryExecutive:
                     flown = old.with_changes(faults=faults, driven=old.driven)
                 except ValueError:
                     flown = old           # a driven thruster is no longer controllable
-            start = predict_under_plan(flown, plan.theta, measured, stamp - plan_start,
-                                       switch_s - stamp)
+            start = predict_flight(plan, flown, measured, stamp - plan_start,
+                                   switch_s - stamp)
             start[2] = old.start[2]
             horizon = remaining_horizon(mission_end - plan_start, switch_s - plan_start,
                                         setup_args['dt'], min_horizon)
@@ -566,8 +613,8 @@ class RecoveryExecutive:
                 setup = plan.setup.with_changes(faults=faults, driven=plan.setup.driven)
             except ValueError:
                 return math.inf        # a driven thruster is no longer controllable
-            ends.append(predict_under_plan(setup, plan.theta, measured,
-                                           stamp - active.start_s, left)[:2])
+            ends.append(predict_flight(plan, setup, measured, stamp - active.start_s,
+                                       left)[:2])
         return float(np.linalg.norm(ends[1] - ends[0]))
 
 

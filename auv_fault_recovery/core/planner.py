@@ -113,6 +113,11 @@ class RecoveryPlan:
     stop_reason: str
     timings: dict                        # search_s, noisy_s, selection_s, total_s
     noisy_paths: np.ndarray | None = None  # (n, M, K + 1, 2) when recorded
+    # What flies: 'open_loop' (theta), or a feedback law (core/portfolio.py chose it).
+    strategy: str = 'open_loop'
+    feedback: object | None = None       # feedback.FeedbackSpec of a feedback strategy
+    portfolio: object | None = None      # portfolio.PortfolioOutcome, when one was scored
+    strategy_label: str = ''             # the portfolio's label of what flies
 
     @property
     def selected_rank(self) -> int:
@@ -133,7 +138,9 @@ class RecoveryPlan:
 
     def summary(self) -> dict:
         """Return a JSON-friendly summary: selection, tables, timings."""
-        return {
+        summary = {
+            'strategy': self.strategy,
+            'strategy_label': self.strategy_label or f'policy {self.selected_rank}',
             'selected_rank': self.selected_rank,
             'alpha': self.table.alpha,
             'driven_thrusters': [self.setup.vehicle.thruster_names[j] for j in self.setup.driven],
@@ -147,6 +154,13 @@ class RecoveryPlan:
             'stop_reason': self.stop_reason,
             'timings': dict(self.timings),
         }
+        if self.portfolio is not None:
+            summary['portfolio'] = self.portfolio.as_rows()
+            summary['portfolio_selected'] = self.portfolio.labels[self.portfolio.table.selected]
+            summary['portfolio_alpha_sweep'] = [
+                {'alpha': a, 'selected': self.portfolio.labels[r - 1]}
+                for a, r in self.portfolio.table.alpha_sweep]
+        return summary
 
 
 def check_feasible(setup: RolloutSetup) -> None:

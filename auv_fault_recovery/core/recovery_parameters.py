@@ -26,7 +26,7 @@ from typing import Any
 
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS
 
-STRATEGIES = ('auto', 'paper', 'top1')
+STRATEGIES = ('auto', 'paper', 'top1', 'reallocation', 'tracking')
 """What the recovery flies: the robustness selection over the portfolio, or one method forced."""
 
 # name: (default, description, (low, high) or None, read_only)
@@ -89,9 +89,10 @@ PARAMETERS: dict[str, tuple] = {
                         'the plan step rate at dt = 0.1 s, so a step starts within 50 ms.',
                         (1.0, 1000.0), True),
     'strategy': ('auto', 'What the recovery flies: auto (the robustness selection over every '
-                 'candidate strategy), or one forced for tuning and comparison: paper (the '
-                 'covariance-selected open-loop policy), top1 (the noiselessly best policy).',
-                 None, False),
+                 'candidate strategy: open-loop policies, re-allocation feedback, tracking of '
+                 'each policy), or one forced for tuning and comparison: paper (the '
+                 'covariance-selected open-loop policy), top1 (the noiselessly best policy), '
+                 'reallocation, tracking.', None, False),
     'status_rate_hz': (5.0, 'Highest rate of recovery/status progress messages.', (0.1, 100.0),
                        False),
 }

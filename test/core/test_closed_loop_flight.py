@@ -25,13 +25,13 @@ SHORT = {'horizon_s': 20.0}
 
 def test_a_flight_depends_on_its_seed_only() -> None:
     scenario = FlightScenario('dead', 0, start='cruising', goal=(4.0, 0.0), duration_s=8.0)
-    first, times, states = fly_trajectory(scenario, 'reallocation', SHORT)
-    again, _, states_again = fly_trajectory(scenario, 'reallocation', SHORT)
+    first, times, states = fly_trajectory(scenario, 'pinv', SHORT)
+    again, _, states_again = fly_trajectory(scenario, 'pinv', SHORT)
     assert first == again
     np.testing.assert_array_equal(states, states_again)
     other, _, states_other = fly_trajectory(FlightScenario(
         'dead', 0, start='cruising', goal=(4.0, 0.0), duration_s=8.0, seed=1),
-        'reallocation', SHORT)
+        'pinv', SHORT)
     assert not np.array_equal(states, states_other)
 
 
@@ -39,7 +39,7 @@ def test_the_fault_breaks_the_nominal_controller_and_reallocation_mends_it() -> 
     # The demo's scenario: moving at the goal when surge_port dies.
     scenario = FlightScenario('dead', 0, start='cruising', goal=(5.0, 0.0), duration_s=30.0)
     blind = fly_method(scenario, 'none')
-    mended = fly_method(scenario, 'reallocation')
+    mended = fly_method(scenario, 'pinv')
     assert blind.final_error_m > 0.5 and not blind.reached
     assert mended.reached and mended.final_error_m < blind.final_error_m / 10
 
@@ -50,7 +50,7 @@ def test_the_paper_method_flies_its_first_plan_open_loop_as_predicted() -> None:
     scenario = FlightScenario('dead', 0, goal=(1.5, 0.0), command_noise_std=0.0,
                               detection_latency_s=0.0, search_generations=60)
     result = fly_method(scenario, 'paper', SHORT)
-    assert result.replans == 0 and result.strategy == 'paper' and not result.error
+    assert result.replans == 0 and result.strategy.startswith('policy ') and not result.error
     assert math.isfinite(result.first_plan_error_m)
     assert result.final_error_m == pytest.approx(result.first_plan_error_m, abs=0.1)
 

@@ -35,8 +35,10 @@ VEHICLE = load_default_vehicle()
 N = VEHICLE.thruster_count
 GOAL = np.array([2.0, 0.0, 5.0])
 DEAD = FaultState.with_dead(N, [0])
+# The lifecycle tests fly the paper's open-loop selection: its commands are the plan's own.
 SMALL = {'horizon_s': 10.0, 'max_generations': 20, 'noise_runs': 4, 'n_top': 2,
-         'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0, 'min_replan_horizon_s': 2.0}
+         'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0, 'min_replan_horizon_s': 2.0,
+         'strategy': 'paper'}
 
 
 def settings(**overrides) -> ExecutiveSettings:
@@ -326,3 +328,28 @@ def test_same_failed_thrusters() -> None:
     assert same_failed_thrusters(partial, partial.with_fault(0, kind='stuck', value=0.2))
     assert not same_failed_thrusters(partial, DEAD.with_fault(4, kind='dead'))
     assert not same_failed_thrusters(FaultState.healthy(N), DEAD)
+
+
+def test_a_feedback_strategy_is_flown_from_the_odometry() -> None:
+    executive = started(strategy='reallocation', replan_period_s=2.0)
+    [first] = complete(executive, 0.1)
+    plan = executive.active.plan
+    assert plan.strategy == 'reallocation' and plan.strategy_label == 'reallocation'
+    law = plan.feedback.controller(VEHICLE, DEAD)
+    state = initial_state(VEHICLE, position=(0.4, 0.1, 5.1), euler=(0.0, 0.0, 0.2),
+                          velocity=(0.2, 0.0, 0.0, 0.0, 0.0, 0.05))
+    now = first.start_s + 0.5
+    executive.on_odometry(now, state)
+    np.testing.assert_allclose(executive.tick(now), law.command(0.5, state))
+    # A replan of a feedback strategy starts from the state its law is predicted to reach,
+    # and the new law takes over at the switch.
+    now = first.start_s + 2.0
+    executive.on_odometry(now, state)
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    new, failure = run_request(executive, replan, now)
+    executive.on_plan_result(now, replan, new, failure)
+    executive.on_odometry(replan.start_s, state)
+    np.testing.assert_allclose(executive.tick(replan.start_s),
+                               new.feedback.controller(VEHICLE, DEAD).command(0.0, state))
+    assert executive.active.plan is new

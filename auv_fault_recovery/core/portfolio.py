@@ -1,0 +1,181 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A portfolio of recovery strategies, rated by one robustness analysis (the paper's, widened).
+
+No single strategy holds across the fault space: the DE plan flown open loop fails where a
+faulty thruster stays usable (24 parameters, DE stalls) or where the water differs from the
+model, the re-allocation controller where the planar allocation is rank-deficient and the
+start is at rest. The paper's idea is the arbiter: rate each candidate by its behaviour in
+noisy simulation and fly the most robust. The candidates here are
+  - 'policy k': the n distinct DE optima, open loop (the paper's candidates, planner.py);
+  - 'reallocation': the go-to-point feedback law over the controllable thrusters
+    (feedback.ReallocationFeedback);
+  - 'tracking k': policy k's predicted trajectory tracked by feedback, its commands as feed-
+    forward (feedback.TrackingFeedback), so open-loop drift is corrected every step.
+Every candidate is flown through the SAME M noisy runs (common random numbers: the same
+command noise sequences) and scored by the same eqs. (3)-(6) in one table. The selection
+rule adds two safeguards to the paper's alpha-weighted score, both measured on the scenario
+matrix (bench/bench_scenarios.py): a candidate must reach the target in the noiseless model
+(within near_m, planner.py's rule), and its share of noisy runs within near_m must be within
+SHARE_MARGIN of the best candidate's: the covariance of a strategy that reliably stops short
+is small, and min-max normalisation over strategies as different as an open-loop policy and
+a feedback law would otherwise let it win.
+"""
+
+import dataclasses
+from dataclasses import dataclass
+
+from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackSpec
+from auv_fault_recovery.core.planner import RecoveryPlan
+from auv_fault_recovery.core.robustness import RobustnessTable, score_candidates
+from auv_fault_recovery.core.rollout import batched_rollout, command_noise, RolloutSetup
+import numpy as np
+
+KINDS = ('open_loop', 'reallocation', 'tracking')
+SHARE_MARGIN = 0.1     # a selectable candidate's success share is within this of the best
+
+
+@dataclass(frozen=True)
+class PortfolioOutcome:
+    """Every candidate strategy of one recovery computation, scored in one table."""
+
+    labels: tuple                       # 'policy 1', ..., 'reallocation', 'tracking 1', ...
+    kinds: tuple                        # KINDS, per candidate
+    policy_ranks: tuple                 # the DE policy a candidate flies or tracks; 0 none
+    table: RobustnessTable
+    predicted_states: np.ndarray        # (C, K + 1, size) noiseless
+    setpoints: np.ndarray               # (C, K, n) noiseless applied commands
+    specs: tuple                        # FeedbackSpec (one plan) per candidate, None open loop
+
+    def as_rows(self) -> list:
+        """Return one dict per candidate: label, kind and the table's columns."""
+        return [{'label': label, 'kind': kind, **row.as_row()}
+                for label, kind, row in zip(self.labels, self.kinds, self.table.candidates)]
+
+
+def tracking_spec(plan_states: np.ndarray, plan_setpoints: np.ndarray, setup: RolloutSetup,
+                  goal_z: float) -> FeedbackSpec:
+    """Return the tracking strategy of one plan (its predicted states and commands)."""
+    return FeedbackSpec('tracking', (*setup.target, goal_z), setup.start[2],
+                        reference_states=np.asarray(plan_states)[None],
+                        feedforward=np.asarray(plan_setpoints)[None], dt=setup.dt)
+
+
+def selectable(noiseless_errors: np.ndarray, shares: np.ndarray, near: float) -> np.ndarray:
+    """Return the selection mask: reaches noiselessly, and near the best noisy share."""
+    reaches = noiseless_errors <= near
+    pool = reaches if np.any(reaches) else np.ones_like(reaches)
+    best = float(np.max(np.where(pool, shares, -np.inf)))
+    return pool & (shares >= best - SHARE_MARGIN)
+
+
+def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise_seed: int,
+                    alpha: float, metric: str, near: float,
+                    kinds: tuple = KINDS) -> PortfolioOutcome:
+    """
+    Rate the DE plan's candidates and the feedback strategies on the same noisy runs.
+
+    The open-loop candidates are plan.candidate_thetas (noiseless rank order); tracking is
+    built on each of them; re-allocation once.
+    """
+    setup = plan.setup
+    goal_z = setup.start[2]
+    runs = noise_runs
+    noise = command_noise(setup, runs, noise_std, noise_seed)
+    thetas = plan.candidate_thetas
+    count = len(thetas)
+    labels, kind_of, ranks, specs = [], [], [], []
+    states, commands, finals, times, costs = [], [], [], [], []
+
+    recorded = batched_rollout(setup, thetas, record=True)
+    if 'open_loop' in kinds:
+        noisy = batched_rollout(setup, np.repeat(thetas, runs, axis=0),
+                                np.tile(noise, (count, 1, 1)))
+        for p in range(count):
+            labels.append(f'policy {p + 1}')
+            kind_of.append('open_loop')
+            ranks.append(p + 1)
+            specs.append(None)
+        states.append(recorded.states)
+        commands.append(recorded.commands)
+        finals.append(noisy.final_state[:, :2].reshape(count, runs, 2))
+        times.append(noisy.time_to_target.reshape(count, runs))
+        costs.append(recorded.cost)
+    if 'reallocation' in kinds:
+        spec = FeedbackSpec('reallocation', (*setup.target, goal_z), goal_z)
+        clean = batched_feedback_rollout(setup, spec, record=True)
+        noisy = batched_feedback_rollout(setup, spec, noise)
+        labels.append('reallocation')
+        kind_of.append('reallocation')
+        ranks.append(0)
+        specs.append(spec)
+        states.append(clean.states)
+        commands.append(clean.commands)
+        finals.append(noisy.final_state[None, :, :2])
+        times.append(noisy.time_to_target[None])
+        costs.append(clean.cost)
+    if 'tracking' in kinds:
+        batch = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z,
+                             reference_states=recorded.states, feedforward=recorded.commands,
+                             dt=setup.dt)
+        clean = batched_feedback_rollout(setup, batch, record=True)
+        repeated = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z,
+                                reference_states=np.repeat(recorded.states, runs, axis=0),
+                                feedforward=np.repeat(recorded.commands, runs, axis=0),
+                                dt=setup.dt)
+        noisy = batched_feedback_rollout(setup, repeated, np.tile(noise, (count, 1, 1)))
+        for p in range(count):
+            labels.append(f'tracking {p + 1}')
+            kind_of.append('tracking')
+            ranks.append(p + 1)
+            specs.append(tracking_spec(recorded.states[p], recorded.commands[p], setup, goal_z))
+        states.append(clean.states)
+        commands.append(clean.commands)
+        finals.append(noisy.final_state[:, :2].reshape(count, runs, 2))
+        times.append(noisy.time_to_target.reshape(count, runs))
+        costs.append(clean.cost)
+    if not labels:
+        raise ValueError(f'kinds must name at least one of {KINDS}, got {kinds!r}')
+    predicted = np.concatenate(states)
+    final_positions = np.concatenate(finals)
+    target = np.array(setup.target)
+    noiseless_errors = np.linalg.norm(predicted[:, -1, :2] - target, axis=1)
+    shares = np.mean(np.linalg.norm(final_positions - target, axis=2) <= near, axis=1)
+    table = score_candidates(final_positions, np.concatenate(times), target, setup.horizon,
+                             setup.tolerance, alpha, costs=np.concatenate(costs),
+                             metric=metric, near=near,
+                             eligible=selectable(noiseless_errors, shares, near))
+    return PortfolioOutcome(labels=tuple(labels), kinds=tuple(kind_of),
+                            policy_ranks=tuple(ranks), table=table, predicted_states=predicted,
+                            setpoints=np.concatenate(commands), specs=tuple(specs))
+
+
+def fly_selection(plan: RecoveryPlan, outcome: PortfolioOutcome,
+                  index: int | None = None) -> RecoveryPlan:
+    """
+    Return the plan that flies the portfolio's selected candidate (or candidate `index`).
+
+    theta stays the DE policy behind it (the paper's selection for re-allocation), which is
+    what a replan warm-starts from; predicted_states and setpoints become the candidate's.
+    """
+    index = outcome.table.selected if index is None else index
+    rank = outcome.policy_ranks[index]
+    theta = plan.candidate_thetas[rank - 1] if rank > 0 else plan.theta
+    return dataclasses.replace(
+        plan, theta=np.array(theta), setpoints=outcome.setpoints[index],
+        predicted_states=outcome.predicted_states[index], strategy=outcome.kinds[index],
+        feedback=outcome.specs[index], portfolio=outcome,
+        strategy_label=outcome.labels[index])
