@@ -29,6 +29,7 @@ from auv_fault_recovery.core.faults import FaultState
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 WORLD_FRAME = 'world_ned'
@@ -55,6 +56,54 @@ def array_from_msg(msg: Float64MultiArray, expected_size: int, finite: bool = Tr
     if finite and not np.all(np.isfinite(data)):
         raise ValueError(f'values must be finite, got {data.tolist()}')
     return data
+
+
+def thruster_state_msg(stamp, names: Sequence[str], commands: Sequence[float],
+                       thrust: Sequence[float]) -> JointState:
+    """
+    Return the `thruster_state` message of one sample (sensor_msgs/JointState).
+
+    header.stamp: the time of the sample; name: the thrusters; position: the normalised command
+    applied over the step that ends at the stamp (after saturation); effort: the thrust measured
+    at the stamp, N; velocity empty. One message, so a command and its thrust never part.
+    """
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in commands]
+    msg.effort = [float(v) for v in thrust]
+    return msg
+
+
+def stamp_seconds(stamp) -> float:
+    """Return a builtin_interfaces/Time in seconds; ValueError when it is not a valid time."""
+    if stamp.sec < 0 or not 0 <= stamp.nanosec < 1_000_000_000:
+        raise ValueError(f'invalid stamp {stamp.sec} s {stamp.nanosec} ns')
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def thruster_state_from_msg(msg: JointState, names: Sequence[str]) -> tuple:
+    """
+    Return (stamp s, commands, thrusts N) of a `thruster_state` message, in the order of `names`.
+
+    The message must name exactly these thrusters (in any order), once each, with one finite
+    position and effort per name, and carry a non-zero stamp; ValueError otherwise.
+    """
+    if sorted(msg.name) != sorted(names):
+        raise ValueError(f'expected the thrusters {list(names)}, got {list(msg.name)}')
+    n = len(names)
+    position = np.array(msg.position, dtype=float)
+    effort = np.array(msg.effort, dtype=float)
+    if position.shape != (n,) or effort.shape != (n,):
+        raise ValueError(f'expected {n} positions and efforts, got {position.size} and '
+                         f'{effort.size}')
+    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(effort))):
+        raise ValueError('positions and efforts must be finite')
+    time_s = stamp_seconds(msg.header.stamp)
+    if time_s == 0.0:
+        raise ValueError('the stamp is zero (unstamped)')
+    order = [list(msg.name).index(name) for name in names]
+    return time_s, position[order], effort[order]
 
 
 def fault_state_to_msg(faults: FaultState, names: Sequence[str]) -> Float64MultiArray:

@@ -15,18 +15,22 @@
 """
 Fault monitor node: isolates thruster faults from commanded against measured thrust.
 
-Subscribes `thruster_commands` (normalised commands after saturation) and `thruster_feedback`
-(measured thrust, N), both std_msgs/Float64MultiArray in the vehicle's thruster order, sensor-data
-QoS. The messages carry no stamp: each feedback message is paired with the latest command and
-timed by the node clock at its arrival (sim time with use_sim_time), the order in which
-mock_vehicle_node publishes them every step (commands, then feedback). The pairs feed the
-ROS-free core.fault_detection.FaultDetector (its docstring has the method).
+Subscribes `thruster_state` (sensor_msgs/JointState, conversions.thruster_state_from_msg: name
+the thrusters, position the normalised commands applied over the step, effort the measured
+thrust, N, header.stamp the time of the sample; best effort, a bounded queue). Each sample feeds
+the ROS-free core.fault_detection.FaultDetector at its stamp (its docstring has the method), so
+a burst after an executor lag is timed as it was taken; duplicated and out-of-order stamps are
+dropped, gaps restart the prediction (counted, throttled warnings). A stamp more than max_gap_s
+ahead of the node clock (when it runs) is dropped as a stamp from the future.
 
 Publishes `thruster_faults` (conversions.fault_state_to_msg: n x 3 rows of efficiency,
 stuck_command (NaN: not stuck), inverted (0/1); reliable + transient local, depth 1) at start,
 all healthy, and on every change; `/diagnostics` (diagnostic_msgs/DiagnosticArray, one status
-per thruster named `<node name>: thruster <name>`, OK or ERROR, message the fault kind) every
-diagnostics_period_s of the node clock. Malformed messages get a throttled error and are dropped.
+per thruster named `<node name>: thruster <name>`) every diagnostics_period_s of the node clock:
+ERROR with the fault kind for an isolated fault; WARN 'not verified' for a thruster that gave no
+evidence (barely commanded and silent, or no samples at all) for more than
+verification_timeout_s, with the time since; OK 'healthy' otherwise. Malformed messages get a
+throttled error and are dropped.
 """
 
 from dataclasses import fields
@@ -43,22 +47,27 @@ from auv_fault_recovery.node_main import spin_node
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
-import numpy as np
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Best effort like the publisher's sensor-data QoS, but 2 s of 50 Hz samples deep (sensor data
+# keeps 5): a burst after an executor lag is kept and timed by its stamps, and the queue stays
+# bounded whatever arrives.
+THRUSTER_STATE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+                                durability=DurabilityPolicy.VOLATILE)
 LOG_THROTTLE_S = 1.0
 DETECTOR_PARAMETERS = tuple(f.name for f in fields(DetectorConfig))
+VERIFICATION_TIMEOUT_RANGE = (0.1, 3600.0)
 
 
 class FaultMonitorNode(Node):
@@ -87,19 +96,24 @@ class FaultMonitorNode(Node):
             description='Period of the /diagnostics array, s of the node clock',
             read_only=True, floating_point_range=[
                 FloatingPointRange(from_value=0.01, to_value=60.0, step=0.0)]))
+        low, high = VERIFICATION_TIMEOUT_RANGE
+        self.declare_parameter('verification_timeout_s', 5.0, ParameterDescriptor(
+            description='A healthy thruster that gave no evidence (below the guard, or no '
+            'samples) for longer than this is reported not verified (WARN), s',
+            floating_point_range=[FloatingPointRange(from_value=low, to_value=high, step=0.0)]))
+        self._verification_timeout_s = self.get_parameter('verification_timeout_s').value
 
         self._detector = FaultDetector(self.vehicle, self._config_from({}))
-        self._command: np.ndarray | None = None
-        self._command_time: float | None = None
         self._last_sample_time = 0.0
+        self._last_arrival_s: float | None = None      # node clock of the last valid sample
+        self._started_s: float | None = None           # node clock of the first diagnostics
+        self._dropped = 0                               # duplicates + out of order, logged
 
         self._faults_pub = self.create_publisher(Float64MultiArray, 'thruster_faults',
                                                  LATCHED_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(Float64MultiArray, 'thruster_commands', self._on_commands,
-                                 qos_profile_sensor_data)
-        self.create_subscription(Float64MultiArray, 'thruster_feedback', self._on_feedback,
-                                 qos_profile_sensor_data)
+        self.create_subscription(JointState, 'thruster_state', self._on_thruster_state,
+                                 THRUSTER_STATE_QOS)
         self._publish_faults()
         self.create_timer(self.get_parameter('diagnostics_period_s').value,
                           self._publish_diagnostics)
@@ -121,7 +135,14 @@ class FaultMonitorNode(Node):
         return DetectorConfig(**values)
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Reject a detector setting DetectorConfig refuses, with its reason."""
+        """Reject a detector setting DetectorConfig refuses, or a bad timeout, with the reason."""
+        for p in parameters:
+            if p.name == 'verification_timeout_s':
+                low, high = VERIFICATION_TIMEOUT_RANGE
+                if not isinstance(p.value, float) or not low <= p.value <= high:
+                    return SetParametersResult(successful=False, reason=(
+                        f'verification_timeout_s must be a float in [{low:g}, {high:g}] s, got '
+                        f'{p.value!r}'))
         pending = {p.name: p.value for p in parameters if p.name in DETECTOR_PARAMETERS}
         if not pending:
             return SetParametersResult(successful=True)
@@ -133,7 +154,10 @@ class FaultMonitorNode(Node):
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         """Hand a changed tuning to the detector (faults found so far are kept)."""
-        if not self._ready or not {p.name for p in parameters} & set(DETECTOR_PARAMETERS):
+        names = {p.name for p in parameters}
+        if 'verification_timeout_s' in names:
+            self._verification_timeout_s = self.get_parameter('verification_timeout_s').value
+        if not self._ready or not names & set(DETECTOR_PARAMETERS):
             return
         self._detector.config = self._config_from({})
         self.get_logger().info(f'detector tuning now {self._detector.config}')
@@ -143,52 +167,41 @@ class FaultMonitorNode(Node):
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    # Each topic logs from its own call site: rclpy throttles per call site.
+    # Each problem logs from its own call site: rclpy throttles per call site.
 
-    def _on_commands(self, msg: Float64MultiArray) -> None:
+    def _on_thruster_state(self, msg: JointState) -> None:
         try:
-            command = conversions.array_from_msg(msg, self.vehicle.thruster_count)
+            stamp, command, thrust = conversions.thruster_state_from_msg(msg, self._names)
+            now = self._now_s()
+            max_gap = self._detector.config.max_gap_s
+            if now > 0.0 and stamp > now + max_gap:
+                raise ValueError(f'stamp {stamp:.3f} s is more than max_gap_s {max_gap:g} s '
+                                 f'ahead of the clock ({now:.3f} s)')
+            restarts = self._detector.restarts
+            changed = self._detector.update(stamp, command, thrust)
         except ValueError as error:
-            self.get_logger().error(f'thruster_commands: message ignored: {error}',
+            self.get_logger().error(f'thruster_state: message ignored: {error}',
                                     throttle_duration_sec=LOG_THROTTLE_S)
             return
-        self._command = command
-        self._command_time = self._now_s()
-
-    def _on_feedback(self, msg: Float64MultiArray) -> None:
-        try:
-            thrust = conversions.array_from_msg(msg, self.vehicle.thruster_count)
-        except ValueError as error:
-            self.get_logger().error(f'thruster_feedback: message ignored: {error}',
-                                    throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        now = self._now_s()
-        if now == 0.0:
-            self.get_logger().info('waiting for the clock (use_sim_time and no /clock yet)',
-                                   throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        if self._command is None:
-            self.get_logger().warn('thruster_feedback before any thruster_commands: ignored',
-                                   throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        max_age = self._detector.config.max_gap_s
-        if now - self._command_time > max_age:
-            self.get_logger().warn(
-                f'last thruster_commands is {now - self._command_time:.2f} s old (more than '
-                f'max_gap_s {max_age:g} s): feedback ignored',
-                throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        restarts = self._detector.restarts
-        changed = self._detector.update(now, self._command, thrust)
+        if self._detector.time == stamp:
+            self._last_arrival_s = now
         if self._detector.restarts != restarts:
             self.get_logger().warn(
-                f'samples {now - self._last_sample_time:.3f} s apart at {now:.2f} s (max_gap_s '
-                f'{max_age:g}): prediction restarted, no evidence for settle_time_s',
+                f'samples {stamp - self._last_sample_time:.3f} s apart at {stamp:.2f} s '
+                f'(max_gap_s {max_gap:g}): prediction restarted, no evidence for '
+                'settle_time_s', throttle_duration_sec=LOG_THROTTLE_S)
+        dropped = self._detector.duplicates + self._detector.out_of_order
+        if dropped != self._dropped:
+            self._dropped = dropped
+            self.get_logger().warn(
+                f'thruster_state: dropped {self._detector.duplicates} duplicated and '
+                f'{self._detector.out_of_order} out-of-order samples so far',
                 throttle_duration_sec=LOG_THROTTLE_S)
-        self._last_sample_time = now
+        if self._detector.time == stamp:
+            self._last_sample_time = stamp
         if changed:
             faults = self._detector.faults
-            self.get_logger().warn(f'thruster faults at {now:.2f} s: '
+            self.get_logger().warn(f'thruster faults at {stamp:.2f} s: '
                                    f'{describe_faults(faults, self._names)}')
             self._publish_faults()
 
@@ -201,11 +214,24 @@ class FaultMonitorNode(Node):
     def _publish_diagnostics(self) -> None:
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
+        # No samples at all is no evidence either, on the node clock (stamps may use another).
+        now = self._now_s()
+        if self._started_s is None:
+            self._started_s = now    # the first tick of the node clock (sim time: once it runs)
+        silent_s = now - (self._started_s if self._last_arrival_s is None
+                          else self._last_arrival_s)
+        timeout = self._verification_timeout_s
         for d in self._detector.diagnostics():
             status = DiagnosticStatus()
-            status.level = DiagnosticStatus.OK if d.kind == 'healthy' else DiagnosticStatus.ERROR
             status.name = f'{self.get_name()}: thruster {d.name}'
-            status.message = d.kind
+            since = silent_s if math.isnan(d.since_evidence_s) else d.since_evidence_s + silent_s
+            if d.kind != 'healthy':
+                status.level, status.message = DiagnosticStatus.ERROR, d.kind
+            elif since > timeout:
+                status.level = DiagnosticStatus.WARN
+                status.message = f'not verified: no evidence for {since:.1f} s'
+            else:
+                status.level, status.message = DiagnosticStatus.OK, d.kind
             status.hardware_id = f'{self.vehicle.name}/{d.name}'
             values = {
                 'detector_state': d.state,
@@ -214,6 +240,7 @@ class FaultMonitorNode(Node):
                 'evidence_s': d.evidence_s, 'efficiency': d.efficiency,
                 'stuck_command': d.stuck_command, 'inverted': d.inverted,
                 'estimated_kind': d.estimated_kind, 'estimated_value': d.estimated_value,
+                'since_evidence_s': since,
             }
             status.values = [KeyValue(key=key, value=self._format(value))
                              for key, value in values.items()]

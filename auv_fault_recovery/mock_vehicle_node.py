@@ -27,9 +27,11 @@ own timers never wait on sim time). One tick, in order:
   3. Gaussian command noise (command_noise_std) is added, then core.rollout.simulate_step
      saturates, applies the faults, the rotor lag and the dynamics (with the model-mismatch
      scales and the current);
-  4. publishes /clock, `odometry` (with sensor noise), `thruster_commands` (the noisy commands
-     after saturation, before faults) and `thruster_feedback` (the thrust of each rotor, faults
-     applied, with sensor noise).
+  4. publishes /clock, `odometry` (with sensor noise) and `thruster_state`, one
+     sensor_msgs/JointState per step stamped with the step's sim time (conversions.
+     thruster_state_msg): position the noisy commands after saturation, before faults, effort
+     the thrust of each rotor, faults applied, with sensor noise (N). One stamped message, so
+     the fault monitor pairs a command with its thrust and times them as they were taken.
 The true fault is logged, never published: the fault monitor has to find it.
 """
 
@@ -62,6 +64,7 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
 
@@ -71,6 +74,7 @@ MODE_RECOVERY = 'recovery'
 MODE_STOPPED = 'stopped'
 LOG_THROTTLE_S = 1.0
 RATE_CHECK_PERIOD_S = 5.0
+GOAL_LIMIT_M = 1e4          # the range of goal_x/y/z; a goal of 1e300 m would overflow to NaN
 
 SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
@@ -149,10 +153,8 @@ class MockVehicleNode(Node):
                                    'own sim time')
         self._odometry_pub = self.create_publisher(
             Odometry, 'odometry', qos_profile_sensor_data)
-        self._commands_pub = self.create_publisher(
-            Float64MultiArray, 'thruster_commands', qos_profile_sensor_data)
-        self._feedback_pub = self.create_publisher(
-            Float64MultiArray, 'thruster_feedback', qos_profile_sensor_data)
+        self._thruster_state_pub = self.create_publisher(
+            JointState, 'thruster_state', qos_profile_sensor_data)
         self._mode_pub = self.create_publisher(String, 'control_mode', LATCHED_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
             if self.get_parameter('publish_clock').value else None
@@ -204,7 +206,8 @@ class MockVehicleNode(Node):
         for axis in 'xyz':
             d(f'goal_{axis}', self.get_parameter(f'initial_{axis}').value,
               f'Goal {axis} of the nominal controller, m, world NED (default: the initial '
-              'position); a `goal` message replaces it', float_range=(-1e4, 1e4))
+              'position); a `goal` message replaces it',
+              float_range=(-GOAL_LIMIT_M, GOAL_LIMIT_M))
         d('setpoint_timeout_s', 0.5, 'Sim seconds after the last thruster_setpoints message '
           'at which the commands drop to zero', float_range=(0.01, 60.0))
         d('command_noise_std', 0.02, 'Std of the Gaussian noise added to each normalised '
@@ -216,7 +219,8 @@ class MockVehicleNode(Node):
           float_range=(0.0, 1.0))
         d('angular_velocity_noise_std', 0.002, 'Odometry angular velocity noise std, rad/s',
           float_range=(0.0, 1.0))
-        d('thrust_noise_std', 1.0, 'thruster_feedback noise std, N', float_range=(0.0, 100.0))
+        d('thrust_noise_std', 1.0, 'Noise std of the measured thrust (thruster_state effort), N',
+          float_range=(0.0, 100.0))
         d('fault_thruster', -1, f'Index of the thruster to break, 0..{n - 1} '
           f'{self.vehicle.thruster_names}; -1 = none', integer_range=(-1, n - 1))
         d('fault_value', 0.0, 'Efficiency in [0, 1] for partial, command for stuck',
@@ -343,6 +347,9 @@ class MockVehicleNode(Node):
     def _on_goal(self, msg: PointStamped) -> None:
         try:
             goal = conversions.goal_from_msg(msg)
+            if np.any(np.abs(goal) > GOAL_LIMIT_M):
+                raise ValueError(f'goal {goal.tolist()} outside +-{GOAL_LIMIT_M:g} m (the range '
+                                 'of the goal parameters)')
         except ValueError as error:
             self.get_logger().error(f'goal ignored: {error}',
                                     throttle_duration_sec=LOG_THROTTLE_S)
@@ -437,9 +444,8 @@ class MockVehicleNode(Node):
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
         self._odometry_pub.publish(self._odometry(stamp))
-        names = self.vehicle.thruster_names
-        self._commands_pub.publish(conversions.array_msg(sent, names))
-        self._feedback_pub.publish(conversions.array_msg(thrust, names))
+        self._thruster_state_pub.publish(conversions.thruster_state_msg(
+            stamp, self.vehicle.thruster_names, sent, thrust))
         self._check_rate()
 
     def _restart_rate_check(self) -> None:

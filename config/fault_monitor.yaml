@@ -37,13 +37,14 @@ fault_monitor_node:
     # enough that a thruster passing through a good moment does not flicker.
     clear_time_s: 1.0
     clear_fraction: 0.5
-    # Commands and feedback may be paired up to two samples (40 ms at 50 Hz) off in time: one
-    # for the arrival order of the two topics, one for a sample dropped or timed on a stale
-    # clock. A residual of delta |de/dt| is then tolerated (without it a surge reversal with one
-    # sample off reaches the threshold).
+    # The prediction may be up to two samples (40 ms at 50 Hz) off in time: a command and its
+    # thrust come in one stamped thruster_state sample, but a dropped or out-of-order sample
+    # leaves the next command applied over two steps. A residual of delta |de/dt| is then
+    # tolerated (without it a surge reversal with one sample off reaches the threshold).
     timing_tolerance_s: 0.04
-    # Samples further apart (and feedback with a command older than this) restart the
-    # prediction: 25 samples at 50 Hz, more than the link should ever lose.
+    # Samples further apart restart the prediction: 25 samples at 50 Hz, more than the link
+    # should ever lose. A sample up to this much older than the last is out of order (dropped);
+    # older still, the time source restarted. Also how far a stamp may be ahead of the clock.
     max_gap_s: 0.5
     # No evidence for 3 rotor time constants (0.6 s) after a (re)start: the prediction starts
     # from the rotor speed the noisy thrust implies, and its error decays to 5 % by then.
@@ -58,3 +59,9 @@ fault_monitor_node:
     update_tolerance: 0.1
     # /diagnostics period, s of the node clock: the 1 Hz of the topic contract. Read-only.
     diagnostics_period_s: 1.0
+    # A healthy thruster that gave no evidence (expected and measured thrust below `guard`, or no
+    # thruster_state at all) for longer than this is WARN 'not verified' on /diagnostics, not OK.
+    # 5 s: 50 times the persistence_s a dead thruster needs to be isolated once commanded, and
+    # 5 diagnostics periods, so a thruster briefly idle (a turn, a depth hold) stays OK while
+    # one the course does not use (sway on a straight course) is flagged within seconds.
+    verification_timeout_s: 5.0

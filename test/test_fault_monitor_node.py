@@ -16,17 +16,20 @@
 Topic-level tests of fault_monitor_node: the console script on loopback DDS, probed with rclpy.
 
 The monitor runs with use_sim_time in a namespace of its own. A synthetic vehicle in the probe
-publishes /clock, thruster_commands and thruster_feedback one 50 Hz sim step per tick of a wall
-timer (faster than real time), generated with the core thruster model (saturation, exact rotor
-lag, thruster_forces) and the mock vehicle's noise, so these tests do not depend on the mock
-vehicle; the last test runs the two nodes together. Latencies are measured in sim time: the
-synthetic vehicle's clock when the report arrives.
+publishes /clock and thruster_state (stamped commands and thrust) one 50 Hz sim step per tick of
+a wall timer (faster than real time), generated with the core thruster model (saturation, exact
+rotor lag, thruster_forces) and the mock vehicle's noise, so these tests do not depend on the mock
+vehicle; the last test runs the two nodes together. Latencies are in sim time, judged at the
+stamp of the sample on which the monitor isolated the fault (its log line `thruster faults at
+<stamp> s`): the detector's latency. The report's arrival is checked too, but its lag behind the
+vehicle's clock on a loaded machine is the executors', not the detector's.
 """
 
 from collections.abc import Callable
 from collections.abc import Iterator
 import math
 from pathlib import Path
+import re
 import threading
 from typing import Any
 
@@ -101,11 +104,12 @@ def wandering_commands(seed: int) -> Callable[[float], np.ndarray]:
 
 class SyntheticVehicle:
     """
-    /clock, thruster_commands and thruster_feedback from the core thruster model.
+    /clock and thruster_state from the core thruster model.
 
     One sim step per tick of a wall timer of the probe's node, in the mock vehicle's order:
-    /clock, then the noisy commands after saturation, then the measured thrust. Also records
-    the `thruster_faults` messages with the sim time at which each arrived.
+    /clock, then thruster_state stamped with the step's sim time (the noisy commands after
+    saturation, the measured thrust). Also records the `thruster_faults` messages with the sim
+    time at which each arrived.
     """
 
     def __init__(self, probe, namespace: str, command: Callable[[float], np.ndarray],
@@ -114,6 +118,7 @@ class SyntheticVehicle:
         from rclpy.qos import QoSProfile
         from rclpy.qos import ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
         self.probe = probe
@@ -132,10 +137,8 @@ class SyntheticVehicle:
         self._clock_msg = Clock
         self.clock_pub = node.create_publisher(
             Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
-        self.commands_pub = node.create_publisher(
-            Float64MultiArray, f'{namespace}/thruster_commands', qos_profile_sensor_data)
-        self.feedback_pub = node.create_publisher(
-            Float64MultiArray, f'{namespace}/thruster_feedback', qos_profile_sensor_data)
+        self.state_pub = node.create_publisher(
+            JointState, f'{namespace}/thruster_state', qos_profile_sensor_data)
         node.create_subscription(Float64MultiArray, f'{namespace}/thruster_faults',
                                  self._on_faults, latched_qos())
         self._timer = node.create_timer(TICK_S, self._tick)
@@ -148,8 +151,7 @@ class SyntheticVehicle:
     def connected(self) -> bool:
         """Return True once the monitor subscribes to both inputs and its first report is in."""
         node = self.probe.node
-        return node.count_subscribers(f'{self.namespace}/thruster_commands') >= 1 and \
-            node.count_subscribers(f'{self.namespace}/thruster_feedback') >= 1 and \
+        return node.count_subscribers(f'{self.namespace}/thruster_state') >= 1 and \
             bool(self.faults)
 
     def start(self) -> None:
@@ -204,8 +206,8 @@ class SyntheticVehicle:
         clock = self._clock_msg()
         clock.clock.sec, clock.clock.nanosec = divmod(nanoseconds, 1_000_000_000)
         self.clock_pub.publish(clock)
-        self.commands_pub.publish(conversions.array_msg(sent, VEHICLE.thruster_names))
-        self.feedback_pub.publish(conversions.array_msg(thrust, VEHICLE.thruster_names))
+        self.state_pub.publish(conversions.thruster_state_msg(
+            clock.clock, VEHICLE.thruster_names, sent, thrust))
 
 
 def latched_qos():
@@ -241,6 +243,18 @@ def wait_until_monitoring(inbox) -> bool:
     return inbox.wait_for(monitoring, WAIT_S)
 
 
+ISOLATION_LOG = re.compile(r'thruster faults at ([0-9.]+) s: (.+)')
+
+
+def isolated_at(probe, monitor: NodeProcess) -> float | None:
+    """Wait for the monitor's first isolation log line; return its sample time (stamp), s."""
+    def first() -> re.Match | None:
+        return ISOLATION_LOG.search(monitor.log())
+    if not probe.wait_for(lambda: first() is not None, WAIT_S):
+        return None
+    return float(first().group(1))
+
+
 def run_dead_thruster(probe, monitor: NodeProcess, thruster: int, seed: int) -> tuple:
     """Stream, kill `thruster` once monitored; return (driver, fault time, first report)."""
     inbox = diagnostics_inbox(probe)
@@ -266,7 +280,11 @@ def test_dead_thruster_reported_within_half_a_second(start, probe, thruster: int
     driver.stop()
     assert faults == FaultState.with_dead(N, [thruster]), \
         f'expected exactly {VEHICLE.thruster_names[thruster]} dead, got {faults}'
-    assert fault_time < reported_at <= fault_time + LATENCY_TARGET_S
+    isolated = isolated_at(probe, monitor)
+    assert isolated is not None and fault_time < isolated <= fault_time + LATENCY_TARGET_S, (
+        f'isolated at {isolated} s (report arrived at {reported_at:.2f} s) for a fault at '
+        f'{fault_time:.2f} s\n{monitor.log()[-4000:]}')
+    assert reported_at >= isolated
     assert monitor.stop() == 0
 
 
@@ -297,18 +315,23 @@ def test_late_subscriber_gets_the_last_fault(start, probe) -> None:
 # --- Robustness -----------------------------------------------------------------------------
 
 def test_malformed_input_is_ignored_and_the_node_lives_on(start, probe) -> None:
-    from std_msgs.msg import Float64MultiArray
+    from builtin_interfaces.msg import Time
 
     monitor = start(use_sim_time=True)
     inbox = diagnostics_inbox(probe)
     driver = SyntheticVehicle(probe, monitor.namespace, smooth_commands(seed=8), seed=8)
     driver.start()
     assert wait_until_monitoring(inbox)
-    bad = [(driver.commands_pub, [0.1] * (N - 1)), (driver.commands_pub, [math.nan] * N),
-           (driver.feedback_pub, [1.0] * (N + 2)), (driver.feedback_pub, [math.inf] * N),
-           (driver.feedback_pub, [])]
-    for publisher, data in bad * 5:
-        publisher.publish(Float64MultiArray(data=data))
+    names = VEHICLE.thruster_names
+    stamp = Time(sec=1)
+    bad = [conversions.thruster_state_msg(stamp, names, [0.1] * (N - 1), [1.0] * N),
+           conversions.thruster_state_msg(stamp, names, [math.nan] * N, [1.0] * N),
+           conversions.thruster_state_msg(stamp, names, [0.1] * N, [math.inf] * N),
+           conversions.thruster_state_msg(stamp, names[:-1] + ('rudder',), [0.1] * N,
+                                          [1.0] * N),
+           conversions.thruster_state_msg(Time(), names, [0.1] * N, [1.0] * N)]
+    for msg in bad * 5:
+        driver.state_pub.publish(msg)
     driver.inject(FaultState.with_dead(N, [3]), at=driver.sim_time + 1.0)
     report = driver.wait_for_report(lambda f: not f.is_healthy)
     driver.stop()
@@ -316,8 +339,7 @@ def test_malformed_input_is_ignored_and_the_node_lives_on(start, probe) -> None:
     assert monitor.proc.poll() is None
     assert probe.wait_for_node(monitor.name, STARTUP_TIMEOUT_S)
     log = monitor.log()
-    assert 'thruster_commands: message ignored' in log
-    assert 'thruster_feedback: message ignored' in log
+    assert 'thruster_state: message ignored' in log
     assert monitor.stop() == 0
 
 
@@ -342,6 +364,46 @@ def test_diagnostics_one_status_per_thruster(start, probe) -> None:
     assert last[0].level == DiagnosticStatus.ERROR and last[0].message == 'dead'
     assert all(s.level == DiagnosticStatus.OK and s.message == 'healthy' for s in last[1:])
     assert all(s.level == DiagnosticStatus.OK for s in arrays[0].status)
+    assert monitor.stop() == 0
+
+
+def test_a_thruster_without_evidence_is_not_verified_not_ok(start, probe) -> None:
+    """The sway thruster idle: WARN 'not verified' with the time; commanded again: OK."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    monitor = start(use_sim_time=True, verification_timeout_s=1.0)
+    inbox = diagnostics_inbox(probe)
+    moving = smooth_commands(seed=10)
+    sway_idle_until = [math.inf]
+
+    def command(t: float) -> np.ndarray:
+        c = moving(t)
+        if t < sway_idle_until[0]:
+            c[4] = 0.0
+        return c
+
+    driver = SyntheticVehicle(probe, monitor.namespace, command, seed=10)
+    driver.start()
+
+    def sway(array) -> Any:
+        return array.status[4]
+
+    def not_verified(arrays: list) -> bool:
+        return any(sway(a).level == DiagnosticStatus.WARN for a in ours(arrays))
+    assert inbox.wait_for(not_verified, WAIT_S), f'sway never WARN:\n{monitor.log()}'
+    array = next(a for a in ours(inbox.snapshot()) if sway(a).level == DiagnosticStatus.WARN)
+    assert sway(array).message.startswith('not verified')
+    since = {kv.key: kv.value for kv in sway(array).values}['since_evidence_s']
+    assert float(since) > 1.0
+    assert all(s.level == DiagnosticStatus.OK for s in array.status[:4])
+    count = len(inbox.snapshot())
+    sway_idle_until[0] = driver.sim_time     # sway commanded from now on
+    assert inbox.wait_for(lambda arrays: any(
+        sway(a).level == DiagnosticStatus.OK for a in ours(arrays[count:])), WAIT_S)
+    driver.stop()
+    assert driver.reports()[-1][1].is_healthy
+    [rejected] = set_parameters(probe, monitor.name, verification_timeout_s=0.0)
+    assert not rejected.successful
     assert monitor.stop() == 0
 
 
@@ -374,12 +436,14 @@ def test_params_file_has_the_core_defaults() -> None:
     data = yaml.safe_load((REPO_ROOT / 'config' / 'fault_monitor.yaml').read_text())
     params = data[NODE]['ros__parameters']
     defaults = DetectorConfig()
-    detector_keys = set(params) - {'vehicle_config', 'diagnostics_period_s'}
+    detector_keys = set(params) - {'vehicle_config', 'diagnostics_period_s',
+                                   'verification_timeout_s'}
     assert detector_keys == set(defaults.__dataclass_fields__)
     for name in detector_keys:
         assert isinstance(params[name], float), f'{name} must be written as a float'
         assert params[name] == getattr(defaults, name), name
     assert params['vehicle_config'] == '' and params['diagnostics_period_s'] == 1.0
+    assert params['verification_timeout_s'] == 5.0
 
 
 # --- End to end with the mock vehicle --------------------------------------------------------
@@ -390,8 +454,9 @@ def test_dead_thruster_injected_in_the_mock_vehicle_is_reported(start, probe) ->
 
     clock = probe.subscribe('/clock', Clock)
     diagnostics = diagnostics_inbox(probe)
-    # 2x real time: the latency is judged in sim time, and a wall-clock hiccup of the loaded
-    # test machine counts real_time_factor times over (at 4x a full-suite run saw 1.84 s).
+    # The latency is judged at the stamp of the isolating sample: a burst after an executor
+    # lag is timed as the samples were taken (timed by their arrival, a full-suite run at 4x
+    # saw 1.84 s, issue #12). 2x real time keeps the monitor's queue short on a loaded machine.
     vehicle = start('mock_vehicle_node', real_time_factor=2.0, publish_clock=True,
                     goal_x=100.0)
     monitor = start(use_sim_time=True)
@@ -419,8 +484,10 @@ def test_dead_thruster_injected_in_the_mock_vehicle_is_reported(start, probe) ->
         f'no fault reported:\n{monitor.log()}\n{vehicle.log()}'
     reported_at, faults = next((t, f) for t, f in reports if not f.is_healthy)
     assert faults == FaultState.with_dead(N, [0]), faults
-    assert fault_time < reported_at <= fault_time + LATENCY_TARGET_S, (
-        f'reported at {reported_at:.2f} s for a fault at {fault_time:.2f} s\n'
+    isolated = isolated_at(probe, monitor)
+    assert isolated is not None and fault_time < isolated <= fault_time + LATENCY_TARGET_S, (
+        f'isolated at {isolated} s (report arrived at {reported_at:.2f} s) for a fault at '
+        f'{fault_time:.2f} s\n'
         f'{monitor.log()[-4000:]}\n{vehicle.log()[-4000:]}')
     assert monitor.stop() == 0
     assert vehicle.stop() == 0

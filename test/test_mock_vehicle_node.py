@@ -100,13 +100,13 @@ def subscribe_odometry(probe, node: NodeProcess):
     return probe.subscribe(node.topic('odometry'), Odometry, qos)
 
 
-def subscribe_array(probe, node: NodeProcess, name: str):
+def subscribe_thruster_state(probe, node: NodeProcess):
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy
-    from std_msgs.msg import Float64MultiArray
+    from sensor_msgs.msg import JointState
 
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.BEST_EFFORT)
-    return probe.subscribe(node.topic(name), Float64MultiArray, qos)
+    return probe.subscribe(node.topic('thruster_state'), JointState, qos)
 
 
 def subscribe_mode(probe, node: NodeProcess):
@@ -243,33 +243,49 @@ def test_constant_setpoint_moves_it_as_the_core_model_predicts(vehicle, probe, t
 def test_stale_setpoints_give_zero_commands_and_the_vehicle_slows(vehicle, probe) -> None:
     node = vehicle(setpoint_timeout_s=5.0, **QUIET)
     odometry = subscribe_odometry(probe, node)
-    commands = subscribe_array(probe, node, 'thruster_commands')
+    commands = subscribe_thruster_state(probe, node)
     mode = subscribe_mode(probe, node)
     setpoint = np.array([0.6, 0.6, 0.0, 0.0, 0.0])
     stream = SetpointStream(probe, node, setpoint)
     assert odometry.wait_for(lambda msgs: msgs and odometry_state(msgs[-1])[7] > 0.3, WAIT_S)
-    assert np.allclose(commands.snapshot()[-1].data, setpoint)
+    assert np.allclose(commands.snapshot()[-1].position, setpoint)
     stream.stop()
 
     assert mode.wait_for(last_is('stopped'), WAIT_S)
-    assert commands.wait_for(lambda msgs: np.all(np.array(msgs[-1].data) == 0.0), WAIT_S)
+    assert commands.wait_for(lambda msgs: np.all(np.array(msgs[-1].position) == 0.0), WAIT_S)
     stop_state = odometry_state(odometry.snapshot()[-1])
     assert wait_for_sim_time(odometry, latest_stamp(odometry) + 5 * 1_000_000_000)
     later = odometry_state(odometry.snapshot()[-1])
     assert later[7] < 0.5 * stop_state[7]
     # Zero stays zero: never the last setpoint again.
     last = commands.snapshot()[-20:]
-    assert len(last) == 20 and all(np.all(np.array(m.data) == 0.0) for m in last)
+    assert len(last) == 20 and all(np.all(np.array(m.position) == 0.0) for m in last)
     # Fresh setpoints take over again.
     stream = SetpointStream(probe, node, setpoint)
     assert mode.wait_for(last_is('recovery'), WAIT_S)
     stream.stop()
 
 
+def test_thruster_state_is_one_stamped_sample_per_step(vehicle, probe) -> None:
+    """Names, one command (position) and one thrust (effort) each, stamped on the step grid."""
+    node = vehicle(**QUIET)
+    odometry = subscribe_odometry(probe, node)
+    state = subscribe_thruster_state(probe, node)
+    assert state.wait_for_count(50, WAIT_S) and odometry.wait_for_count(50, WAIT_S)
+    msgs = state.snapshot()
+    for msg in msgs:
+        assert list(msg.name) == list(VEHICLE.thruster_names)
+        assert len(msg.position) == N and len(msg.effort) == N and not msg.velocity
+    stamps = [stamp_ns(m) for m in msgs]
+    assert all(s > 0 and s % STEP_NS == 0 for s in stamps)
+    assert stamps == sorted(set(stamps))
+    # The odometry of the same step carries the same sim time.
+    assert set(stamps) & {stamp_ns(m) for m in odometry.snapshot()}
+
+
 def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
     node = vehicle(command_noise_std=0.0, thrust_noise_std=1.0, setpoint_timeout_s=30.0)
-    feedback = subscribe_array(probe, node, 'thruster_feedback')
-    commands = subscribe_array(probe, node, 'thruster_commands')
+    feedback = commands = subscribe_thruster_state(probe, node)
     setpoint = np.array([0.5, 0.5, 0.3, 0.3, 0.3])
     stream = SetpointStream(probe, node, setpoint)
     healthy = VEHICLE.max_thrust * setpoint * np.abs(setpoint)
@@ -277,7 +293,7 @@ def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
     def settled(msgs, expected, count=25):
         recent = msgs[-count:]
         return len(recent) == count and all(
-            np.all(np.abs(np.array(m.data) - expected) < 5.0) for m in recent)
+            np.all(np.abs(np.array(m.effort) - expected) < 5.0) for m in recent)
 
     assert feedback.wait_for(lambda msgs: settled(msgs, healthy), WAIT_S)
     results = set_parameters(probe, node, fault_thruster=1, fault_type='dead')
@@ -286,7 +302,7 @@ def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
     dead[1] = 0.0
     assert feedback.wait_for(lambda msgs: settled(msgs, dead), WAIT_S)
     # Still commanded: the drivers get 0.5, the thruster gives nothing.
-    assert np.allclose(commands.snapshot()[-1].data, setpoint)
+    assert np.allclose(commands.snapshot()[-1].position, setpoint)
     assert 'surge_starboard dead' in node.log()
 
     # Invalid settings are refused with a reason, and change nothing.

@@ -44,9 +44,17 @@ shared/REFERENCE.md):
      for `clear_time_s` of guarded time (hysteresis in level and time), and which the healthy
      model then explains decisively better than the published fault, is healthy again.
 
-The first sample, and any further than `max_gap_s` from the last one (or back in time), restart
-the prediction from the rotor speeds the measured thrusts imply, and no evidence is taken for
-`settle_time_s`; a sample at the same time as the last one is ignored.
+Time is the stamp of each sample, so samples that arrive in a burst are still timed as they were
+taken. The first sample, one more than `max_gap_s` after the last one, and one more than
+`max_gap_s` before it (the time source restarted) restart the prediction from the rotor speeds
+the measured thrusts imply, and no evidence is taken for `settle_time_s`. A sample at the time
+of the last one (a duplicate) or up to `max_gap_s` before it (out of order: the prediction has
+already moved past it) is dropped and counted (`duplicates`, `out_of_order`).
+
+Evidence is what the test can see: a guarded sample after the settling time. A thruster that is
+barely commanded and produces nothing gives none, whatever its health; `since_evidence_s` of its
+diagnostics says for how long (since the first sample if it never gave any), so that a monitor
+can report it as not verified instead of healthy.
 """
 
 from dataclasses import dataclass, fields
@@ -66,6 +74,9 @@ STATE_CLEARING = 'clearing'
 DETECTOR_STATES = (STATE_HEALTHY, STATE_SUSPECT, STATE_FAULTY, STATE_CLEARING)
 
 _NOISE_FLOOR = 1e-3   # normalised thrust; keeps the BIC penalty > 0 on noise-free data
+# A measured thrust beyond this many times the thruster's max thrust is no measurement: one such
+# sample would hold the low-passed residual over any threshold for many time constants.
+PLAUSIBLE_THRUST_FACTOR = 2.0
 # A published fault kind gives way to another only when the other's BIC is better by this
 # many noise variances: "very strong" evidence on Kass and Raftery's scale (JASA 1995).
 DECISIVE_BIC = 10.0
@@ -149,6 +160,7 @@ class ThrusterDiagnostics:
     inverted: bool
     estimated_kind: str      # latest estimate while suspect or faulty, else 'healthy'
     estimated_value: float   # its efficiency (dead, partial, inverted) or stuck command
+    since_evidence_s: float  # sample time since its last evidence (or the first sample), s
 
 
 @dataclass
@@ -266,11 +278,24 @@ class FaultDetector:
         """Return how often a gap or a step back in time restarted the prediction."""
         return self._restarts
 
+    @property
+    def duplicates(self) -> int:
+        """Return how many samples were dropped for the time of the last one."""
+        return self._duplicates
+
+    @property
+    def out_of_order(self) -> int:
+        """Return how many samples were dropped for arriving after a later one."""
+        return self._out_of_order
+
     def reset(self) -> None:
         """Forget everything: no prediction, all thrusters healthy."""
         n = self._n
         self._time: float | None = None
         self._restarts = 0
+        self._duplicates = 0
+        self._out_of_order = 0
+        self._last_evidence = np.full(n, math.nan)
         self._noise_variance = np.zeros(n)
         self._settle_until = -math.inf
         self._rotor = np.zeros(n)
@@ -291,26 +316,38 @@ class FaultDetector:
         """
         Process one sample; return True when the isolated faults changed.
 
-        time: s, any monotonic clock; command: normalised commands applied since the last
-        sample (saturated here again, which changes nothing when they already are); measured:
-        thrust per thruster, N. Raises ValueError on a wrong length or non-finite input.
+        time: s, the stamp of the sample (any clock that increases); command: normalised
+        commands applied since the last sample (saturated here again, which changes nothing
+        when they already are); measured: thrust per thruster, N. Raises ValueError on a wrong
+        length, non-finite input or a thrust beyond PLAUSIBLE_THRUST_FACTOR times the max.
         """
         command = self._vector(command, 'command')
         thrust = self._vector(measured, 'measured')
+        if np.any(np.abs(thrust) > PLAUSIBLE_THRUST_FACTOR * self._max_thrust):
+            raise ValueError(f'measured thrust {thrust.tolist()} N beyond '
+                             f'{PLAUSIBLE_THRUST_FACTOR:g} x the max thrust '
+                             f'{self._max_thrust.tolist()} N')
         time = float(time)
         if not math.isfinite(time):
             raise ValueError(f'time must be finite, got {time}')
         command = np.clip(command, self._command_min, self._command_max)
         measured_n = thrust / self._max_thrust
         cfg = self._config
-        if self._time is not None and time == self._time:
-            return False
         dt = None if self._time is None else time - self._time
+        if dt is not None and dt == 0.0:
+            self._duplicates += 1
+            return False
+        if dt is not None and -cfg.max_gap_s <= dt < 0.0:
+            self._out_of_order += 1
+            return False
         self._time = time
         if dt is None or dt < 0.0 or dt > cfg.max_gap_s:
             # (Re)start from the rotor speeds the measured thrusts imply (the command history
-            # is unknown); no evidence from this sample.
+            # is unknown); no evidence from this sample. A new time base (first sample, time
+            # source restarted) starts the evidence clock; a gap counts as no evidence.
             self._restarts += dt is not None
+            if dt is None or dt < 0.0:
+                self._last_evidence = np.full(self._n, time)
             self._rotor = np.clip(np.sign(measured_n) * np.sqrt(np.abs(measured_n)),
                                   self._command_min, self._command_max)
             self._expected = np.abs(self._rotor) * self._rotor
@@ -338,6 +375,8 @@ class FaultDetector:
             self._noise_variance)
         changed = False
         for i in range(self._n):
+            if self._guard_active(i):
+                self._last_evidence[i] = time
             changed |= self._step_thruster(i, dt, float(expected_n[i]), float(measured_n[i]),
                                            decay)
         if changed:
@@ -358,7 +397,8 @@ class FaultDetector:
                 measured=float(self._measured[i]), guard_active=self._guard_active(i),
                 evidence_s=float(self._timer[i]), efficiency=float(faults.efficiency[i]),
                 stuck_command=float(stuck[i]), inverted=bool(faults.inverted[i]),
-                estimated_kind=estimate.kind, estimated_value=float(estimate.value)))
+                estimated_kind=estimate.kind, estimated_value=float(estimate.value),
+                since_evidence_s=self._since_evidence(i)))
         return tuple(out)
 
     # ------------------------------------------------------------------------------ internals
@@ -370,6 +410,11 @@ class FaultDetector:
         if not np.all(np.isfinite(array)):
             raise ValueError(f'{name} must be finite, got {array.tolist()}')
         return array
+
+    def _since_evidence(self, i: int) -> float:
+        if self._time is None:
+            return math.nan
+        return float(self._time - self._last_evidence[i])
 
     def _threshold(self, i: int) -> float:
         cfg = self._config

@@ -139,6 +139,8 @@ def test_detector_rejects_a_config_of_the_wrong_type(vehicle: VehicleConfig) -> 
     ([0.0] * 5, [0.0] * 6, 'measured'),
     ([0.0, math.nan, 0.0, 0.0, 0.0], [0.0] * 5, 'finite'),
     ([0.0] * 5, [0.0, 0.0, math.inf, 0.0, 0.0], 'finite'),
+    ([0.0] * 5, [0.0, 1e300, 0.0, 0.0, 0.0], 'beyond'),
+    ([0.0] * 5, [0.0, 0.0, 0.0, -181.0, 0.0], 'beyond'),     # 2 x 90 N, the max thrust
 ])
 def test_malformed_samples_raise_and_change_nothing(vehicle: VehicleConfig, command,
                                                     measured, match: str) -> None:
@@ -312,6 +314,59 @@ def test_gaps_and_time_going_back_restart_without_false_alarm(vehicle: VehicleCo
     assert run(detector, samples[600:]) == []               # back in time (a sim restart)
     assert detector.restarts == 2
     assert detector.faults.is_healthy
+
+
+def test_reordered_and_duplicated_samples_are_dropped_without_a_restart(
+        vehicle: VehicleConfig) -> None:
+    """Every 5th pair swapped, every 7th sample twice: no restart, the fault found in time."""
+    dead = FaultState.with_dead(N, [1])
+    samples = list(thruster_data(vehicle, smooth_commands(vehicle, seed=14),
+                                 fault_from(FAULT_START, dead), FAULT_START + 3.0, seed=14))
+    for k in range(0, len(samples) - 1, 5):
+        samples[k], samples[k + 1] = samples[k + 1], samples[k]
+    arrivals = [s for k, s in enumerate(samples) for _ in range(2 if k % 7 == 0 else 1)]
+    detector = FaultDetector(vehicle)
+    changes = run(detector, arrivals)
+    assert detector.restarts == 0
+    # Each swap drops its late sample, each copy one arrival (a late one's copy is late too).
+    swaps = len(range(0, len(samples) - 1, 5))
+    assert detector.out_of_order >= swaps and detector.duplicates > 0
+    assert detector.out_of_order + detector.duplicates == len(arrivals) - len(samples) + swaps
+    assert [state for _, state in changes] == [dead]
+    assert FAULT_START < changes[0][0] <= FAULT_START + 0.5
+
+
+def test_a_late_sample_beyond_max_gap_is_a_new_time_base(vehicle: VehicleConfig) -> None:
+    """Far back in time is a restarted time source, not a reordering: the prediction restarts."""
+    detector = FaultDetector(vehicle)
+    samples = list(thruster_data(vehicle, smooth_commands(vehicle, seed=15),
+                                 lambda t: FaultState.healthy(N), 4.0))
+    assert run(detector, samples) == []
+    t, c, f = samples[0]
+    assert not detector.update(samples[-1][0] - detector.config.max_gap_s * 0.5, c, f)
+    assert detector.out_of_order == 1 and detector.restarts == 0
+    assert not detector.update(samples[-1][0] - detector.config.max_gap_s * 2.0, c, f)
+    assert detector.restarts == 1 and detector.time < samples[-1][0]
+
+
+def test_time_since_evidence_grows_only_for_an_unused_thruster(vehicle: VehicleConfig) -> None:
+    """The sway thruster, never commanded, has had no evidence since the first sample."""
+    command = np.array([0.5, 0.5, 0.4, 0.4, 0.0])
+    samples = list(thruster_data(vehicle, lambda t: command, lambda t: FaultState.healthy(N),
+                                 12.0, command_noise=0.0))
+    detector = FaultDetector(vehicle)
+    assert math.isnan(detector.diagnostics()[4].since_evidence_s)
+    assert run(detector, samples) == []
+    diagnostics = detector.diagnostics()
+    first, last = samples[0][0], samples[-1][0]
+    assert diagnostics[4].since_evidence_s == pytest.approx(last - first)
+    assert all(d.since_evidence_s == 0.0 for d in diagnostics[:4])
+    # Then a gap (restart): no evidence while the prediction settles, and the gap counts.
+    gap = detector.config.max_gap_s * 4.0
+    later = [(t + last + gap, c, f) for t, c, f in samples[:10]]
+    run(detector, later)
+    assert detector.restarts == 1
+    assert detector.diagnostics()[0].since_evidence_s == pytest.approx(later[-1][0] - last)
 
 
 def test_new_config_keeps_the_faults_found(vehicle: VehicleConfig) -> None:
