@@ -749,7 +749,7 @@ class MpcFlight:
     commands: np.ndarray        # (K, n) commanded (before noise and saturation)
     final_error_m: float        # horizontal distance to the goal at the end
     time_to_tolerance_s: float  # first time within `tolerance_m` of the goal, inf if never
-    cpu_s: float                # CPU time of the solves
+    cpu_s: float                # CPU time of the controller's command() calls, solves included
     stats: MpcStats
 
     @property
@@ -761,12 +761,14 @@ class MpcFlight:
 def fly_mpc(vehicle_truth: VehicleConfig, faults_true: FaultState, controller: NmpcController,
             start_state: np.ndarray, duration_s: float, dt: float = 0.1,
             noise_std: float = 0.0, seed: int = 0, current_ned=None,
-            tolerance_m: float = 0.2) -> MpcFlight:
+            tolerance_m: float = 0.2, noise: np.ndarray | None = None) -> MpcFlight:
     """
     Fly the controller in closed loop on `simulate_step` with the truth model.
 
-    Gaussian command noise (std noise_std) is added before saturation, as in the kernel; the
-    controller sees the true state. The controller is reset first (t = 0 at the start).
+    Gaussian command noise (std noise_std, generator seeded with seed) is added before
+    saturation, as in the kernel; noise: a given (K, n) noise sequence instead (e.g. one run
+    of rollout.command_noise, for common random numbers with other strategies). The controller
+    sees the true state and is reset first (t = 0 at the start).
     """
     if controller.asynchronous:
         raise ValueError('fly_mpc needs a synchronous controller')
@@ -781,16 +783,29 @@ def fly_mpc(vehicle_truth: VehicleConfig, faults_true: FaultState, controller: N
     controller.reset()
     state = np.array(start_state, dtype=float)
     n = vehicle_truth.thruster_count
+    if noise is not None:
+        noise = np.asarray(noise, dtype=float)
+        if noise.shape != (steps, n) or not np.all(np.isfinite(noise)):
+            raise ValueError(f'noise: expected ({steps}, {n}) finite numbers, got '
+                             f'{noise.shape}')
     states, commands = [state], []
     goal = controller.goal[:2]
     reached = math.inf
+    cpu = 0.0
     for k in range(steps):
         t = k * dt
         if math.isinf(reached) and np.linalg.norm(state[:2] - goal) <= tolerance_m:
             reached = t
+        started = time.thread_time()
         command = controller.command(t, state)
+        cpu += time.thread_time() - started
         commands.append(command)
-        noisy = command + rng.normal(0.0, noise_std, n) if noise_std > 0.0 else command
+        if noise is not None:
+            noisy = command + noise[k]
+        elif noise_std > 0.0:
+            noisy = command + rng.normal(0.0, noise_std, n)
+        else:
+            noisy = command
         state = simulate_step(vehicle_truth, faults_true, state, noisy, dt, current_ned=current)
         states.append(state)
     final_error = float(np.linalg.norm(state[:2] - goal))
@@ -798,7 +813,7 @@ def fly_mpc(vehicle_truth: VehicleConfig, faults_true: FaultState, controller: N
         reached = steps * dt
     return MpcFlight(times=np.arange(steps + 1) * dt, states=np.array(states),
                      commands=np.array(commands), final_error_m=final_error,
-                     time_to_tolerance_s=reached, cpu_s=float(sum(controller.stats.solve_cpu_s)),
+                     time_to_tolerance_s=reached, cpu_s=cpu,
                      stats=controller.stats)
 
 
@@ -835,3 +850,65 @@ def prediction_error(controller: NmpcController, state: np.ndarray, dt: float = 
             full = simulate_step(controller.vehicle, controller.faults, full, command, dt,
                                  current_ned=current)
     return np.array(errors)
+
+
+def reference_flight(controller: NmpcController, start_state: np.ndarray, dt: float,
+                     current_ned=None) -> tuple:
+    """
+    Return (states (K + 1, size), commands (K, n)) of the solution flown on the core model.
+
+    The current solution's commands (driven thrusters) over its horizon at steps of dt, with
+    the depth hold on the vertical thrusters, on `simulate_step` with the controller's own
+    vehicle and faults from start_state: the MPC's noiseless prediction at full order.
+    """
+    solution = controller.solution
+    if solution is None:
+        raise ValueError('no solution: solve first')
+    steps = _multiple(controller.settings.horizon_s, _positive(dt, 'dt'))
+    if steps is None:
+        raise ValueError(f'dt {dt} must divide the horizon {controller.settings.horizon_s} s')
+    current = None if current_ned is None else np.append(np.asarray(current_ned)[:2], 0.0)
+    state = np.array(start_state, dtype=float)
+    states, commands = [state], []
+    driven = list(controller.model.driven)
+    for k in range(steps):
+        command = hold_commands(controller.vehicle, controller.faults, state, controller.z_ref)
+        command[driven] = controller._driven_command(solution.t + k * dt)
+        state = simulate_step(controller.vehicle, controller.faults, state, command, dt,
+                              current_ned=current)
+        states.append(state)
+        commands.append(command)
+    return np.array(states), np.array(commands)
+
+
+def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray,
+                       gains=None):
+    """
+    Return the robustness proxy of the NMPC: S noisy runs as a rollout.RolloutResult.
+
+    For the portfolio's robustness table (the same setup and noise as the candidate
+    policies: setup is a rollout.RolloutSetup, noise (S, K, n)). The NMPC's own closed-loop
+    noisy runs do not fit a recovery's budget: 30 runs of 60 s are 3,600 solves, 150 to 250 s
+    of CPU here (bench/bench_mpc.py), against a planning deadline of 0.8 s. The proxy: one
+    solve from setup.start (skipped when the controller already holds a solution for t = 0),
+    its commands flown noiselessly on the core model over the MPC horizon (reference_flight),
+    then that prediction tracked with its commands as feedforward by the project's tracking
+    law (feedback.TrackingFeedback; the re-allocation law on the goal after the horizon),
+    every run at once in the batched feedback kernel. How close it comes to the NMPC's own
+    noisy runs is measured in bench/bench_mpc.py (`--proxy`) and reported in its docstring.
+    """
+    from auv_fault_recovery.core import feedback
+    if setup.vehicle is not controller.vehicle and setup.vehicle != controller.vehicle:
+        raise ValueError('setup and controller must use the same vehicle model')
+    if setup.faults != controller.faults:
+        raise ValueError('setup and controller must assume the same faults')
+    start = np.array(setup.start)
+    if controller.solution is None or controller.solution.t != 0.0:
+        controller.reset()
+        controller.solve(0.0, start)
+    # The kernel's runs have no current (the rollouts' perturbation argument is not there
+    # yet), so the reference is flown without one either.
+    states, commands = reference_flight(controller, start, setup.dt)
+    law = feedback.TrackingFeedback(controller.vehicle, controller.faults, states, commands,
+                                    setup.dt, tuple(controller.goal), controller.z_ref, gains)
+    return feedback.batched_feedback_rollout(setup, law, noise)

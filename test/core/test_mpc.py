@@ -19,9 +19,10 @@ import threading
 
 from auv_fault_recovery.core import mpc
 from auv_fault_recovery.core.faults import FaultState
-from auv_fault_recovery.core.mpc import fly_mpc, MpcSettings, NmpcController
-from auv_fault_recovery.core.mpc import prediction_error
-from auv_fault_recovery.core.rollout import hold_commands, initial_state, simulate_step
+from auv_fault_recovery.core.mpc import fly_mpc, mpc_noisy_rollouts, MpcSettings
+from auv_fault_recovery.core.mpc import NmpcController, prediction_error, reference_flight
+from auv_fault_recovery.core.rollout import command_noise, hold_commands, initial_state
+from auv_fault_recovery.core.rollout import RolloutSetup, simulate_step
 import numpy as np
 import pytest
 
@@ -253,3 +254,21 @@ def test_the_reduced_model_is_the_core_model_on_the_horizontal_axes(vehicle) -> 
     expected = model.reduce(simulate_step(vehicle, faults, state, command, 0.1, water))
     np.testing.assert_allclose(z, expected, atol=2e-3)
     assert model.driven == (SURGE_STARBOARD, SWAY) and model.stuck == (SURGE_PORT,)
+
+
+def test_robustness_proxy_flies_the_prediction_with_feedback(vehicle) -> None:
+    faults = dead(vehicle, SURGE_PORT)
+    setup = RolloutSetup(vehicle, faults, tuple(start(vehicle)), (3.0, 0.0), horizon=20.0)
+    controller = NmpcController(vehicle, faults, (3.0, 0.0, DEPTH), DEPTH, FAST)
+    noise = command_noise(setup, 4, 0.05, seed=0)
+    result = mpc_noisy_rollouts(controller, setup, noise)
+    assert result.final_state.shape == (4, vehicle.thruster_count + 13)
+    errors = np.linalg.norm(result.final_state[:, :2] - np.array(setup.target), axis=1)
+    assert np.all(errors <= 0.05) and np.all(np.isfinite(result.time_to_target))
+    # Its reference is the solution flown on the core model: it ends near the goal.
+    states, commands = reference_flight(controller, start(vehicle), setup.dt)
+    assert states.shape == (121, vehicle.thruster_count + 13) and commands.shape == (120, 5)
+    assert np.linalg.norm(states[-1, :2] - setup.target) <= 0.1
+    with pytest.raises(ValueError, match='faults'):
+        mpc_noisy_rollouts(controller, setup.with_changes(faults=dead(vehicle, SURGE_STARBOARD)),
+                           noise)
