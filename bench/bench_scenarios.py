@@ -1,0 +1,127 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Benchmark of issue #10 item 6: the scenario matrix, every method, on the campaign runner.
+
+One code path with `recovery_campaign` (#14 item 3): the matrix is a campaign YAML
+(config/campaign_reduced.yaml by default, 32 scenarios; --full: config/campaign_default.yaml,
+issue #10's whole matrix, 144 scenarios x 3 seeds), each scenario and method one Dask task on
+an embedded LocalCluster of --workers processes (2: this machine's cores), flown by the flight
+function of the YAML (core/closed_loop.py: the node's executive on the core model). The table
+(results.csv), the heat-map (success_heatmap.png, scenario class x method) and the report go
+to --output; the run starts afresh unless --resume.
+
+BENCH lines, over the scenarios the flight marks feasible (the infeasible are counted apart,
+`scenarios_infeasible`; scenarios that raised are counted in `scenarios_raised`):
+  scenarios_success_<method>: share of runs ending within 0.2 m of the goal;
+  scenarios_final_error_p95_m_<method>;
+  scenarios_worst_class_margin: min over classes (fault type x start x condition) of
+    success(recovery) - max(success of reallocation, top1, paper);
+  scenarios_count: feasible scenarios (grid points x seeds) run;
+  first_plan_success_usable_faults (when the flight reports first_plan_error_m): share of
+    the recovery's runs with a usable faulty thruster (partial, inverted) whose first plan was
+    predicted to end within 0.2 m (noiseless planning model, before any replan);
+  scenarios_wall_s: the campaign's wall time.
+Targets (#10): success_recovery >= 0.95 and above every single method, worst_class_margin >= 0,
+final_error_p95_m_recovery <= 0.15 m.
+"""
+
+import argparse
+import math
+import os
+from pathlib import Path
+
+from auv_fault_recovery.campaign import runner
+from auv_fault_recovery.campaign.grid import bundled_config_path, expand, load_campaign_config
+from auv_fault_recovery.campaign.report import flown, method_summary, REACH_RADIUS_M, \
+    worst_class_margin, write_report
+from auv_fault_recovery.campaign.results import extra_fields, TABLE_NAME
+from auv_fault_recovery.core.vehicle import load_default_vehicle
+
+USABLE_FAULTS = ('partial', 'inverted')     # the faulty thruster still obeys, scaled or negated
+
+
+def scenario_key(row: dict) -> tuple:
+    """Return a row's matrix scenario (everything but the method)."""
+    return tuple(row[k] for k in ('fault_type', 'fault_value', 'thruster', 'start', 'goal_x',
+                                  'goal_y', 'condition', 'variant', 'seed'))
+
+
+def first_plan_success(rows) -> float:
+    """Return the share of usable-fault recovery runs whose first plan was predicted on goal."""
+    errors = [extra_fields(row).get('first_plan_error_m') for row in flown(rows)
+              if row['method'] == 'recovery' and row['fault_type'] in USABLE_FAULTS]
+    errors = [e for e in errors if e is not None and math.isfinite(float(e))]
+    return sum(float(e) <= REACH_RADIUS_M for e in errors) / len(errors) if errors else math.nan
+
+
+def main() -> None:
+    """Run the matrix and print the BENCH lines."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--full', action='store_true',
+                        help="issue #10's whole matrix (config/campaign_default.yaml)")
+    parser.add_argument('--config', type=Path, default=None, help='another campaign YAML')
+    parser.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument('--limit', type=int, default=None, help='only the first N tasks')
+    parser.add_argument('--output', type=Path, default=None,
+                        help='default results/bench_scenarios[-full]')
+    parser.add_argument('--resume', action='store_true', help='keep the rows already there')
+    options = parser.parse_args()
+    path = options.config or bundled_config_path(
+        'campaign_default.yaml' if options.full else 'campaign_reduced.yaml')
+    output = options.output or Path('results') / (
+        'bench_scenarios-full' if options.full else 'bench_scenarios')
+    names = load_default_vehicle().thruster_names
+    config = load_campaign_config(path, names)
+    methods = runner.flight_methods(config.flight, config.methods)
+    specs = expand(config, methods, names)[:options.limit]
+    if not options.resume:
+        (output / TABLE_NAME).unlink(missing_ok=True)
+        (output / runner.PLANS_NAME).unlink(missing_ok=True)
+    print(f'{path.name}: {len(specs)} tasks ({", ".join(methods)}) on {options.workers} '
+          f'workers, output {output}', flush=True)
+    with runner.campaign_client(None, options.workers) as client:
+        outcome = runner.run_campaign(specs, config.flight, output, client)
+    rows = outcome.rows
+    write_report(rows, output, title=f'bench_scenarios ({path.stem})', wall_s=outcome.wall_s)
+    summary = method_summary(rows)
+    for method, figures in summary.items():
+        print(f'{method:>12}: {figures["count"]} runs, success {figures["success"]:.3f}, '
+              f'final error p50 {figures["final_error_p50_m"]:.3f} m, '
+              f'p95 {figures["final_error_p95_m"]:.3f} m, raised {figures["raised"]}')
+    keys = {}
+    for row in rows:
+        keys.setdefault(scenario_key(row), []).append(row)
+    feasible = [k for k, group in keys.items()
+                if all(r['feasible'] != 'false' and not r['exception'] for r in group)]
+    infeasible = [k for k, group in keys.items()
+                  if any(r['feasible'] == 'false' for r in group)]
+    print(f'table {output / TABLE_NAME}, report {output / "report.md"}', flush=True)
+    for method, figures in summary.items():
+        print(f'BENCH scenarios_success_{method} {figures["success"]:.3f}')
+    for method, figures in summary.items():
+        print(f'BENCH scenarios_final_error_p95_m_{method} {figures["final_error_p95_m"]:.3f}')
+    print(f'BENCH scenarios_worst_class_margin {worst_class_margin(rows):.3f}')
+    print(f'BENCH scenarios_count {len(feasible)}')
+    print(f'BENCH scenarios_infeasible {len(infeasible)}')
+    print(f'BENCH scenarios_raised {outcome.failed}')
+    first = first_plan_success(rows)
+    if math.isfinite(first):
+        print(f'BENCH first_plan_success_usable_faults {first:.3f}')
+    print(f'BENCH scenarios_wall_s {outcome.wall_s:.0f}')
+
+
+if __name__ == '__main__':
+    main()
