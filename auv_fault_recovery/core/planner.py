@@ -17,7 +17,8 @@ The recovery computation: search, n distinct candidates, covariance analysis, th
 
 plan_recovery() is what the recovery node runs in its worker thread:
   1. validate the problem (the usable thrusters must be able to move the vehicle in the plane);
-  2. island DE on the eq. (2) cost (search.py), one island per wanted candidate;
+  2. island DE on the eq. (2) cost (search.py), one island per wanted candidate, its first
+     population seeded with the re-allocation law flown in the model (seeding.py);
   3. the top n DISTINCT policies: island bests and then the rest of the final populations, in
      order of noiseless cost, each kept only if its noiseless (x, y) trajectory stays at least
      `min_separation_m` away, at some time, from every policy already kept (the maximum over
@@ -25,6 +26,8 @@ plan_recovery() is what the recovery node runs in its worker thread:
      counted twice. 0.1 m is above the spread of a converged island (0.04 to 0.1 m measured
      on the default scenario) and below the separation of most island optima (0.2 to 1 m);
      when fewer than n distinct policies exist, fewer are analysed (the table says so);
+     then each is polished by Levenberg-Marquardt on the eq. (2) residuals (refine.py),
+     which may merge two into one optimum (the copy is dropped);
   4. M noisy re-simulations of each (common random numbers: the same M noise sequences for
      every candidate, so their differences are the policies', not the draws') and the
      covariance scoring (robustness.py);
@@ -36,17 +39,21 @@ Without it, a policy that reliably stops 1 m short has a small covariance and wo
 selection on one seed of five in bench_recovery.py; the paper's top policies all reached.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import threading
 import time
 
 from auv_fault_recovery.core.evaluation import rollout_costs
+from auv_fault_recovery.core.feedback import ReallocationFeedback
+from auv_fault_recovery.core.refine import refine_candidates
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS, RobustnessTable, \
     score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, horizontal_rank, \
     RolloutSetup
 from auv_fault_recovery.core.search import differential_evolution, Progress, SearchSettings
+from auv_fault_recovery.core.seeding import reallocation_seed
 import numpy as np
 
 
@@ -75,6 +82,15 @@ class PlannerSettings:
     # (bench_recovery.py, 5 seeds, 2 cores: p50 0.75 s on 1 thread, 1.35 s on 2).
     threads: int = 1
     record_noisy_paths: bool = False
+    # Beyond the paper (issue #11): DE explores, Levenberg-Marquardt on the eq. (2) residuals
+    # converges (core/refine.py). With a wall-clock deadline the search stops at
+    # (1 - refine_share) of it and the refinement takes the rest; without one (simulated
+    # flights), the refinement runs its iteration budget. 0.3: see bench_plan_quality.py.
+    refine: bool = True
+    refine_share: float = 0.3
+    # Seed the search with the re-allocation feedback law flown in the model, projected on
+    # the Fourier basis (core/seeding.py).
+    feedback_seed: bool = True
 
     def __post_init__(self) -> None:
         """Validate; raise ValueError naming the bad setting."""
@@ -95,6 +111,8 @@ class PlannerSettings:
             raise ValueError(f'near_m must be > 0, got {self.near_m!r}')
         if int(self.threads) != self.threads or self.threads < 1:
             raise ValueError(f'threads must be an integer >= 1, got {self.threads!r}')
+        if not (0.0 <= self.refine_share < 1.0):
+            raise ValueError(f'refine_share must be in [0, 1), got {self.refine_share!r}')
 
 
 @dataclass(frozen=True)
@@ -217,13 +235,21 @@ def plan_recovery(setup: RolloutSetup, settings: PlannerSettings = PlannerSettin
     check_feasible(setup)
     search_settings = settings.search
     if search_settings.islands < settings.top_n:
-        search_settings = SearchSettings(**{**search_settings.__dict__,
-                                            'islands': settings.top_n})
+        search_settings = dataclasses.replace(search_settings, islands=settings.top_n)
+    deadline = search_settings.deadline_s
+    if settings.refine and math.isfinite(deadline):
+        search_settings = dataclasses.replace(
+            search_settings, deadline_s=deadline * (1.0 - settings.refine_share))
+    if settings.feedback_seed:
+        law = ReallocationFeedback(setup.vehicle, setup.faults,
+                                   (*setup.target, setup.start[2]), setup.start[2])
+        seed = reallocation_seed(setup, law)[None]
+        initial = seed if initial is None or len(initial) == 0 else \
+            np.concatenate([np.atleast_2d(initial), seed])
     result = differential_evolution(
         lambda thetas: rollout_costs(setup, thetas, settings.threads),
         setup.parameter_bounds(), search_settings, initial=initial, cancel=cancel,
         progress=progress)
-    searched = time.perf_counter()
 
     # Pool: island bests first, then every final member; one recorded noiseless batch.
     pool = np.concatenate([result.island_best_x,
@@ -232,33 +258,44 @@ def plan_recovery(setup: RolloutSetup, settings: PlannerSettings = PlannerSettin
     recorded = batched_rollout(setup, pool, record=True)
     paths = recorded.states[:, :, :2]
     chosen = distinct_candidates(paths, pool_costs, settings.top_n, settings.min_separation_m)
-    thetas = pool[chosen]
+    thetas, costs = pool[chosen], pool_costs[chosen]
+    evaluations = result.evaluations
+    if settings.refine:
+        left = deadline - (time.perf_counter() - started)
+        refined = refine_candidates(setup, thetas, max(left, 1e-3), cancel=cancel,
+                                    min_separation_m=settings.min_separation_m)
+        order = np.argsort(refined.costs, kind='stable')
+        thetas, costs = refined.thetas[order], refined.costs[order]
+        evaluations += refined.evaluations
+    candidates = batched_rollout(setup, thetas, record=True)
+    searched = time.perf_counter()
 
     runs = settings.noise_runs
     noise = command_noise(setup, runs, settings.noise_std, settings.noise_seed)
     repeated = np.repeat(thetas, runs, axis=0)
-    noisy = batched_rollout(setup, repeated, np.tile(noise, (len(chosen), 1, 1)),
+    noisy = batched_rollout(setup, repeated, np.tile(noise, (len(thetas), 1, 1)),
                             record=settings.record_noisy_paths)
     noisy_done = time.perf_counter()
 
-    finals = noisy.final_state[:, :2].reshape(len(chosen), runs, 2)
+    finals = noisy.final_state[:, :2].reshape(len(thetas), runs, 2)
     noiseless_errors = np.linalg.norm(
-        recorded.final_state[chosen, :2] - np.array(setup.target), axis=1)
-    table = score_candidates(finals, noisy.time_to_target.reshape(len(chosen), runs),
+        candidates.final_state[:, :2] - np.array(setup.target), axis=1)
+    table = score_candidates(finals, noisy.time_to_target.reshape(len(thetas), runs),
                              np.array(setup.target), setup.horizon, setup.tolerance,
-                             settings.alpha, costs=pool_costs[chosen],
+                             settings.alpha, costs=costs,
                              metric=settings.covariance_metric, near=settings.near_m,
                              eligible=noiseless_errors <= settings.near_m)
-    selected = chosen[table.selected]
+    selected = table.selected
     finished = time.perf_counter()
     noisy_paths = None
     if settings.record_noisy_paths:
-        noisy_paths = noisy.states[:, :, :2].reshape(len(chosen), runs, -1, 2)
+        noisy_paths = noisy.states[:, :, :2].reshape(len(thetas), runs, -1, 2)
     return RecoveryPlan(
-        setup=setup, theta=pool[selected].copy(), setpoints=recorded.commands[selected],
-        predicted_states=recorded.states[selected], candidate_thetas=thetas,
-        candidate_paths=paths[chosen], table=table, generations=result.generations,
-        evaluations=result.evaluations, stop_reason=result.stop_reason,
+        setup=setup, theta=thetas[selected].copy(), setpoints=candidates.commands[selected],
+        predicted_states=candidates.states[selected], candidate_thetas=thetas,
+        candidate_paths=candidates.states[:, :, :2], table=table,
+        generations=result.generations, evaluations=evaluations,
+        stop_reason=result.stop_reason,
         timings={'search_s': searched - started, 'noisy_s': noisy_done - searched,
                  'selection_s': finished - noisy_done, 'total_s': finished - started},
         noisy_paths=noisy_paths)

@@ -251,6 +251,10 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     executive.on_faults(0.0, partial)
     [first] = complete(executive, 0.1)
     now = first.start_s + 1.0
+    # The vehicle on its predicted path: no deviation replan.
+    on_path = executive.active.plan.predicted_states[10].copy()
+    on_path[dynamics.STATE_ROTOR_OFFSET:] = 0.0
+    executive.on_odometry(now, on_path)
     executive.tick(now)
     # A small refinement: no new hold, no new job, and no replan if the end barely moves.
     executive.on_faults(now, partial.with_fault(0, kind='partial', value=0.49))
