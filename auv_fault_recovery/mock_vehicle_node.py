@@ -22,7 +22,8 @@ own timers never wait on sim time). One tick, in order:
   1. the command: the nominal controller (core.nominal_control, all thrusters, toward the goal)
      until the first valid message on `thruster_setpoints`; from then on the last setpoint, or
      zeros once it is older than setpoint_timeout_s (sim time): `control_mode` says which
-     ('nominal', 'recovery', 'stopped');
+     ('nominal', 'recovery', 'stopped'). Setting accept_setpoints false hands control back to
+     the nominal controller (setpoints are then ignored) until it is set true again;
   2. the injected fault becomes active once the sim time reaches fault_start_time;
   3. Gaussian command noise (command_noise_std) is added, then core.rollout.simulate_step
      saturates, applies the faults, the rotor lag and the dynamics (with the model-mismatch
@@ -210,6 +211,9 @@ class MockVehicleNode(Node):
               float_range=(-GOAL_LIMIT_M, GOAL_LIMIT_M))
         d('setpoint_timeout_s', 0.5, 'Sim seconds after the last thruster_setpoints message '
           'at which the commands drop to zero', float_range=(0.01, 60.0))
+        d('accept_setpoints', True, 'Follow thruster_setpoints once they arrive; false: the '
+          'nominal controller flies and setpoints are ignored (hands control back, e.g. once a '
+          'fault is repaired)')
         d('command_noise_std', 0.02, 'Std of the Gaussian noise added to each normalised '
           'command before saturation', float_range=(0.0, 0.5))
         d('position_noise_std', 0.01, 'Odometry position noise std, m', float_range=(0.0, 10.0))
@@ -313,6 +317,11 @@ class MockVehicleNode(Node):
                              ('linear_velocity_noise_std', 'angular_velocity_noise_std')))
         if changed('setpoint_timeout_s'):
             self._timeout_ns = int(round(get('setpoint_timeout_s').value * 1e9))
+        if changed('accept_setpoints'):
+            self._accept_setpoints = get('accept_setpoints').value
+            if not self._accept_setpoints and self._setpoint is not None:
+                self._setpoint = None
+                self._controller.reset()
         if changed('fault_type', 'fault_thruster', 'fault_value', 'fault_start_time'):
             self._requested_fault = self._fault_from(
                 get('fault_type').value, get('fault_thruster').value, get('fault_value').value)
@@ -335,6 +344,8 @@ class MockVehicleNode(Node):
     # Inputs -------------------------------------------------------------------------------
 
     def _on_setpoints(self, msg: Float64MultiArray) -> None:
+        if not self._accept_setpoints:
+            return
         try:
             setpoint = conversions.array_from_msg(msg, self.vehicle.thruster_count)
         except ValueError as error:
@@ -369,6 +380,7 @@ class MockVehicleNode(Node):
 
     def _command(self, now_ns: int) -> np.ndarray:
         if self._setpoint is None:
+            self._set_mode(MODE_NOMINAL)
             return self._controller.command(self._measured, self._goal)
         if now_ns - self._setpoint_ns <= self._timeout_ns:
             self._set_mode(MODE_RECOVERY)

@@ -29,6 +29,9 @@ mock_vehicle_node:
 
     # Setpoints older than this (sim time) give zero thrust: 5 periods of a 10 Hz control rate.
     setpoint_timeout_s: 0.5
+    # Follow thruster_setpoints once they arrive; false hands control back to the nominal
+    # controller (setpoints ignored), as an operator would once a fault is repaired.
+    accept_setpoints: true
     # The paper adds Gaussian noise to the thruster inputs (Sec. IV-C) without stating sigma
     # (shared/REFERENCE.md). 0.02 = 2 % of full scale: 3 sigma = 0.06, well below the 20 % commands
     # at which a dead thruster must be detected, but large enough that a saturated sway thruster

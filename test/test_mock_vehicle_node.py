@@ -266,6 +266,26 @@ def test_stale_setpoints_give_zero_commands_and_the_vehicle_slows(vehicle, probe
     stream.stop()
 
 
+def test_accept_setpoints_false_hands_control_back_to_the_nominal_controller(
+        vehicle, probe) -> None:
+    node = vehicle(**QUIET)
+    mode = subscribe_mode(probe, node)
+    setpoint = np.array([0.6, 0.6, 0.0, 0.0, 0.0])
+    stream = SetpointStream(probe, node, setpoint)
+    assert mode.wait_for(last_is('recovery'), WAIT_S)
+    [result] = set_parameters(probe, node, accept_setpoints=False)
+    assert result.successful, result.reason
+    assert mode.wait_for(last_is('nominal'), WAIT_S)
+    # The setpoints keep coming; the nominal controller (goal: the start) flies regardless.
+    state = subscribe_thruster_state(probe, node)
+    assert state.wait_for(lambda msgs: len(msgs) >= 20 and all(
+        not np.allclose(m.position, setpoint) for m in msgs[-20:]), WAIT_S)
+    [result] = set_parameters(probe, node, accept_setpoints=True)
+    assert result.successful, result.reason
+    assert mode.wait_for(last_is('recovery'), WAIT_S)
+    stream.stop()
+
+
 def test_thruster_state_is_one_stamped_sample_per_step(vehicle, probe) -> None:
     """Names, one command (position) and one thrust (effort) each, stamped on the step grid."""
     node = vehicle(**QUIET)
