@@ -165,7 +165,7 @@ STARTUP_PHASES = {
 @pytest.mark.parametrize('phase', list(STARTUP_PHASES))
 @pytest.mark.parametrize('name', NODES)
 def test_ctrl_c_during_start_up(node, probe, name: str, phase: str) -> None:
-    if phase == 'imports' and 'node_main' not in console_script(name).read_text():
+    if phase != 'constructor' and 'node_main' not in console_script(name).read_text():
         pytest.skip('needs the console scripts pointed at node_main (setup.py), whose handlers '
                     'are installed before the node module imports numpy and rclpy')
     process = node(name)
