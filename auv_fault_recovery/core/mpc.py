@@ -520,25 +520,32 @@ class NmpcController:
     # -- solving -----------------------------------------------------------------------------
 
     def _initial_guess(self, t: float, z0: np.ndarray):
-        """Return (x0, lam_x, lam_g, cold): the shifted previous solution or a rest guess."""
+        """
+        Return (z0, x0, lam_x, lam_g, cold): the shifted previous solution or a rough drive.
+
+        The heading of z0 is unwrapped next to the shifted solution's (the model's heading is
+        continuous, the measured one jumps at +-pi; the cost does not depend on it).
+        """
         s = self.settings
         if self.solution is None:
             states, controls = self.model.guess(z0, self.goal[:2], self._current, s.intervals,
                                                 s.steps_per_interval)
-            return np.concatenate([states.ravel(), controls.ravel()]), None, None, True
+            return z0, np.concatenate([states.ravel(), controls.ravel()]), None, None, True
         shift = int(math.floor((t - self.solution.t) / s.interval_s + 1e-9))
         states = _shift(self.solution.states, shift)
+        z0 = np.array(z0)
+        z0[2] = states[0, 2] + (z0[2] - states[0, 2] + math.pi) % (2.0 * math.pi) - math.pi
         states[0] = z0
         controls = _shift(self.solution.controls, shift)
         guess = np.concatenate([states.ravel(), controls.ravel()])
         lam_x, lam_g = self.solution.multipliers
-        return guess, lam_x, lam_g, False
+        return z0, guess, lam_x, lam_g, False
 
     def solve(self, t: float, state: np.ndarray) -> SolveReport:
         """Solve from the full state at controller time t (on this thread); return the report."""
         z0 = self._check_state(state)
         with self._lock:
-            guess, lam_x, lam_g, cold = self._initial_guess(float(t), z0)
+            z0, guess, lam_x, lam_g, cold = self._initial_guess(float(t), z0)
             previous = self._previous_command.copy()
             current = self._current.copy()
             generation = self._generation
@@ -684,7 +691,7 @@ class NmpcController:
                     self._busy = False
                     continue
                 z0 = self.model.reduce(state)
-                guess, lam_x, lam_g, cold = self._initial_guess(t, z0)
+                z0, guess, lam_x, lam_g, cold = self._initial_guess(t, z0)
                 previous = self._previous_command.copy()
                 current = self._current.copy()
             try:

@@ -272,3 +272,16 @@ def test_robustness_proxy_flies_the_prediction_with_feedback(vehicle) -> None:
     with pytest.raises(ValueError, match='faults'):
         mpc_noisy_rollouts(controller, setup.with_changes(faults=dead(vehicle, SURGE_STARBOARD)),
                            noise)
+
+
+def test_the_heading_may_cross_pi(vehicle) -> None:
+    # Heading south, just past -pi: surge_starboard alone turns the vehicle to port (psi
+    # decreasing), so the measured heading jumps from -pi to +pi while the model's does not.
+    faults = dead(vehicle, SURGE_PORT)
+    state = initial_state(vehicle, position=(0.0, 0.0, DEPTH), euler=(0.0, 0.0, -math.pi + 0.05))
+    controller = NmpcController(vehicle, faults, (-3.0, 0.0, DEPTH), DEPTH, FAST)
+    flight = fly_mpc(vehicle, faults, controller, state, 25.0, 0.1)
+    yaw = np.array([controller.model.reduce(s)[2] for s in flight.states])
+    assert np.any(np.abs(np.diff(yaw)) > math.pi)                 # it did cross
+    assert flight.final_error_m <= 0.05
+    assert flight.stats.not_converged == 0
