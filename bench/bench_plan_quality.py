@@ -20,7 +20,8 @@ Cases: bench_recovery's default scenario (surge_port dead, from rest at the orig
 surge_port and on surge_starboard (seed 0; --full: seeds 0..4), same start and goal.
 
 Each case is planned three ways, in the order the planner will run them (until
-planner.plan_recovery has the calls, this script composes them itself):
+planner.plan_recovery has the calls, this script composes them itself; DE and DE+LM share one
+search, so their search times are the same run's):
   DE        today: island DE (search.differential_evolution on evaluation.rollout_costs), the
             top n distinct candidates (planner.distinct_candidates), 30 noisy runs each and the
             covariance selection, as planner.plan_recovery;
@@ -60,10 +61,8 @@ def feedback_controller(setup: RolloutSetup, kind: str):
     return ReallocationFeedback(setup.vehicle, setup.faults, goal, setup.start[2])
 
 
-def compose_plan(setup: RolloutSetup, settings: PlannerSettings,
-                 refinement: RefinementSettings | None, refine_deadline_s: float,
-                 seeds: np.ndarray | None) -> dict:
-    """Plan as plan_recovery will with the refinement; return errors, timings, counts."""
+def search(setup: RolloutSetup, settings: PlannerSettings, seeds: np.ndarray | None) -> dict:
+    """Run the planner's search and candidate choice; return the candidates and counts."""
     started = time.perf_counter()
     check_feasible(setup)
     search_settings = settings.search
@@ -79,8 +78,16 @@ def compose_plan(setup: RolloutSetup, settings: PlannerSettings,
     recorded = batched_rollout(setup, pool, record=True)
     chosen = distinct_candidates(recorded.states[:, :, :2], pool_costs, settings.top_n,
                                  settings.min_separation_m)
-    thetas, costs = pool[chosen], pool_costs[chosen]
-    searched = time.perf_counter()
+    return {'thetas': pool[chosen], 'costs': pool_costs[chosen],
+            'generations': result.generations, 'search_s': time.perf_counter() - started}
+
+
+def finish_plan(setup: RolloutSetup, settings: PlannerSettings, searched: dict,
+                refinement: RefinementSettings | None, refine_deadline_s: float,
+                seeds: np.ndarray | None) -> dict:
+    """Refine (optionally), run the noisy runs and select, as plan_recovery will."""
+    started = time.perf_counter()
+    thetas, costs = searched['thetas'], searched['costs']
     iterations, refine_stop = 0, '-'
     if refinement is not None:
         candidates = thetas if seeds is None else np.concatenate([thetas, seeds])
@@ -104,9 +111,10 @@ def compose_plan(setup: RolloutSetup, settings: PlannerSettings,
     finished = time.perf_counter()
     return {'selected_error': float(errors[table.selected]), 'best_error': float(errors[0]),
             'best_cost': float(np.min(costs)), 'candidates': len(thetas),
-            'generations': result.generations, 'iterations': iterations,
-            'refine_stop': refine_stop, 'search_s': searched - started,
-            'refine_s': refined_at - searched, 'total_s': finished - started}
+            'generations': searched['generations'], 'iterations': iterations,
+            'refine_stop': refine_stop, 'search_s': searched['search_s'],
+            'refine_s': refined_at - started,
+            'total_s': searched['search_s'] + finished - started}
 
 
 def cases(vehicle, full: bool) -> list:
@@ -145,11 +153,16 @@ def main() -> None:
                         default='feedback', help='feedback law of the seed: '
                         'nominal_control re-allocation or core.feedback.ReallocationFeedback')
     parser.add_argument('--modes', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--cases', nargs='+', default=None, metavar='TEXT',
+                        help='only the cases whose name contains one of these')
     options = parser.parse_args()
 
     vehicle = load_default_vehicle()
     refinement = RefinementSettings(max_iterations=options.refine_iterations)
     all_cases = cases(vehicle, options.full)
+    if options.cases:
+        all_cases = [case for case in all_cases
+                     if any(text in case[0] for text in options.cases)]
     warm = all_cases[0][1]
     started = time.perf_counter()
     batched_rollout(warm, np.zeros((2, warm.parameter_count)), record=True)  # JIT load
@@ -163,6 +176,7 @@ def main() -> None:
         settings = PlannerSettings(search=SearchSettings(
             seed=seed, max_generations=options.generations,
             deadline_s=options.search_deadline), noise_seed=seed)
+        unseeded = None
         for mode in options.modes:
             seed_s = 0.0
             seeds = None
@@ -171,8 +185,13 @@ def main() -> None:
                 seeds = reallocation_seed(
                     setup, feedback_controller(setup, options.seed_controller))[None]
                 seed_s = time.perf_counter() - seeded
-            row = compose_plan(setup, settings, None if mode == 'DE' else refinement,
-                               options.refine_deadline, seeds)
+                searched = search(setup, settings, seeds)
+            else:
+                # DE and DE+LM share one search: the same seed gives the same result.
+                unseeded = unseeded or search(setup, settings, None)
+                searched = unseeded
+            row = finish_plan(setup, settings, searched, None if mode == 'DE' else refinement,
+                              options.refine_deadline, seeds)
             row['seed_s'] = seed_s
             row['total_s'] += seed_s
             results[mode].append(row)

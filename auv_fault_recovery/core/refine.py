@@ -30,16 +30,25 @@ tight at theta_0: the squared norm of the residual vector r = [sqrt(dt / (2 a_k)
 sqrt(w / (2 a_v)) e_v] plus a constant. Minimising it is one step of iteratively reweighted
 least squares (Weiszfeld's method for sums of distances), and every decrease of the majoriser
 is a decrease of J. The a_k are floored at `distance_floor_m` (1 mm), so that a point already on
-the target does not get an infinite weight; below the floor the term is dt ||e||^2 / (2 floor),
-still an upper bound of dt ||e|| / 2 ... of the same order, and the weights are recomputed at
-every iteration.
+the target does not get an infinite weight: the inequality holds for any a > 0, so the floored
+majoriser still bounds J from above (it is no longer tight where ||e_k|| < 1 mm). The weights
+are recomputed at every iteration.
+
+Objective: eq. (2) plus a terminal term w_p ||p_K - p_d|| (final_position_weight, default
+10 s; 0 gives eq. (2) alone), with its own IRLS residual. Why: eq. (2)'s own optima end off the
+target, because the final position counts for one step of the sum only. Measured on the five
+island bests of a 600-generation DE on the default scenario (seed 1), refined to convergence:
+w_p = 0 ended 16 to 25 mm off (the vehicle passes within 2 mm at 55 s and drifts on); w_p =
+10 s ended 0.6 to 4.5 mm off at +0.5 % of eq. (2) (15.04 against 14.96); w_p = 50 s and 200 s
+ended within 1 mm at +1 to +5 %. The table's costs stay eq. (2) (RefinementResult.costs);
+steps are accepted on the objective from the kernel's cost and final state.
 
 Jacobian: forward differences, P + 1 rollouts per candidate (theta and theta + h e_i), ALL
 candidates in ONE recorded batched_rollout call per iteration, so that an iteration costs two
 kernel calls whatever the number of candidates: the Jacobian batch and a trial batch of every
 candidate at a few damping values. The rollout clips commands at the thruster limits, so J is
 piecewise smooth: a forward difference sees one side of a kink, which is why no step is
-trusted on the model alone: a step is accepted only when the TRUE eq. (2) cost from the kernel
+trusted on the model alone: a step is accepted only when the TRUE objective from the kernel
 decreases (Levenberg-Marquardt's gain test on J itself, not on the surrogate).
 
 Bounds (setup.parameter_bounds()): a projected LM. A parameter at a bound whose descent
@@ -85,10 +94,10 @@ class RefinementSettings:
     """Settings of the Levenberg-Marquardt refinement."""
 
     max_iterations: int = 30
-    # Forward-difference step as a fraction of each parameter's range. The kernel computes in
-    # float64 (fastmath without nnan/ninf): 1e-5 of the range (2e-5 command units) is far above
-    # its rounding and small against the curvature (checked: the predicted decrease of
-    # the first step agrees with the true one to a few percent on the default scenario).
+    # Forward-difference step as a fraction of each parameter's range (2e-5 command units for
+    # a surge thruster): the kernel's float64 rounding of a position, ~1e-15 m, gives a
+    # difference-quotient error ~1e-10 m per command unit, far below the truncation error of
+    # order h times the curvature; the rollouts of a batch run the same code in the same order.
     difference_step: float = 1e-5
     initial_damping: float = 1e-3        # lambda of (J^T J + lambda diag(J^T J)) delta = -J^T r
     # Trial damping values per iteration: lambda times each factor, all in one kernel call.
@@ -96,7 +105,8 @@ class RefinementSettings:
     max_damping: float = 1e8             # a candidate with no descent at this damping is done
     tolerance: float = 1e-6              # relative cost decrease that ends a candidate
     distance_floor_m: float = 1e-3       # floor of the IRLS distances a_k, m
-    final_position_weight: float = 10.0  # w_p of the terminal term w_p ||p_K - p_d||, s
+    # w_p of the terminal term w_p ||p_K - p_d||, s (module docstring, 'Objective').
+    final_position_weight: float = 10.0
     # What a candidate whose refined path is not distinct from a better one's becomes (module
     # docstring): 'drop' (default), 'unrefined' (its input, if that is distinct) or 'partial'
     # (its latest distinct iterate).

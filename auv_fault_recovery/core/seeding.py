@@ -30,9 +30,10 @@ goal (3, 0) m from rest); refining it alone ends within 1 mm for most of them (t
 holds one to the 2 cm tolerance). The search and the refinement take it from
 there (bench/bench_plan_quality.py measures what the seed changes).
 
-Controllers: anything with `command(t, state) -> (n,) commands` (core.feedback's
-ReallocationFeedback and TrackingFeedback have it); without one, the re-allocation baseline
-NominalController.for_faults flown toward the target at the start depth.
+Controllers: anything with `command(t, state) -> (n,) commands`; core.feedback's
+ReallocationFeedback and TrackingFeedback fly in its batched closed-loop kernel. Without one,
+the re-allocation baseline NominalController.for_faults flown toward the target at the start
+depth. The flight is in the setup's current (RolloutSetup.current), as the plan will be.
 """
 
 from typing import Protocol
@@ -99,12 +100,14 @@ def fly_controller(setup: RolloutSetup, controller: Controller,
     states = [state]
     applied = []
     settled_steps = 0
+    current = np.array(setup.current, dtype=float)
     for k in range(setup.steps):
         command = np.asarray(controller.command(k * setup.dt, state), dtype=float)
         if command.shape != (n,) or not np.all(np.isfinite(command)):
             raise ValueError(f'controller returned {command!r}, expected {n} finite commands')
         applied.append(saturate(setup.vehicle, setup.faults, command))
-        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
+        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt,
+                              current_ned=current)
         states.append(state)
         if settled_s is None:
             continue
@@ -158,5 +161,19 @@ def reallocation_seed(setup: RolloutSetup, controller: Controller | None = None)
     """
     if controller is None:
         controller = NominalReallocation(setup)
-    _, applied = fly_controller(setup, controller)
-    return feedback_seed(setup, applied)
+    return feedback_seed(setup, feedback_commands(setup, controller))
+
+
+def feedback_commands(setup: RolloutSetup, controller: Controller) -> np.ndarray:
+    """
+    Return the applied commands (K, n) of a controller flown from setup.start.
+
+    core.feedback's laws (anything with spec()) fly in its compiled closed-loop kernel,
+    batched_feedback_rollout (the same law and physics as the scalar loop, equal to 1e-9 by
+    its tests, and some hundred times faster than fly_controller's Python loop); any other
+    controller through fly_controller.
+    """
+    if callable(getattr(controller, 'spec', None)):
+        from auv_fault_recovery.core.feedback import batched_feedback_rollout
+        return batched_feedback_rollout(setup, controller, record=True).commands[0]
+    return fly_controller(setup, controller)[1]

@@ -158,3 +158,15 @@ def test_a_settled_run_is_filled_with_its_last_command(surge_failure) -> None:
     assert len(controller.times) == round(1.0 / setup.dt)
     with pytest.raises(ValueError, match='settled_s'):
         fly_controller(setup, controller, settled_s=-1.0)
+
+
+def test_feedback_laws_fly_in_the_batched_kernel_with_the_same_result(surge_failure) -> None:
+    from auv_fault_recovery.core.feedback import ReallocationFeedback
+    setup = surge_failure.with_changes(current=(0.03, -0.02, 0.0))
+    law = ReallocationFeedback(setup.vehicle, setup.faults,
+                               (setup.target[0], setup.target[1], setup.start[2]),
+                               setup.start[2])
+    scalar = feedback_seed(setup, fly_controller(setup, law, settled_s=None)[1])
+    assert np.allclose(reallocation_seed(setup, law), scalar, atol=1e-7)
+    # The flight is in the setup's current: still water gives another seed.
+    assert not np.allclose(reallocation_seed(surge_failure, law), scalar, atol=1e-3)
