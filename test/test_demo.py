@@ -344,6 +344,14 @@ def test_the_policy_loop_is_the_kernel_on_the_model(tmp_path: Path) -> None:
     loop = comparison._policy_paths(setup, theta, noise, setup.vehicle, setup.faults, None)
     kernel = comparison.policy_paths(setup, theta, noise)
     assert np.max(np.abs(loop - kernel)) <= 1e-9
+    # Under the mock's conditions (the kernel's path where it has a current, else the loop).
+    conditions = comparison.RunConditions(damping_scale=0.8, thrust_scale=0.8,
+                                          current_east=0.05)
+    truth = comparison.truth_vehicle(setup.vehicle, 0.8, 0.8)
+    loop = comparison._policy_paths(setup, theta, noise, truth, setup.faults,
+                                    conditions.current_ned)
+    flown = comparison.policy_paths(setup, theta, noise, conditions)
+    assert np.max(np.abs(loop - flown)) <= 1e-9
 
 
 def test_the_comparison_flies_the_mock_vehicles_conditions(tmp_path: Path) -> None:

@@ -53,7 +53,7 @@ never gets there counting T (as eq. 5 counts the horizon for the epsilon radius)
 """
 
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import importlib.util
 import math
 import multiprocessing
@@ -75,6 +75,8 @@ METHODS = (
     ('d', 'covariance_selected', '(d) covariance-selected policy'),
     ('e', 'as_flown', '(e) the recovery as flown (n = 1)'),
 )
+# The batched kernel flies a constant current once RolloutSetup has one (#10's uncertainty).
+_KERNEL_HAS_CURRENT = 'current' in {f.name for f in fields(RolloutSetup)}
 MPC_METHOD = ('f', 'mpc', '(f) NMPC (core/mpc.py), closed loop')
 MPC_MISSING = '(f) NMPC: core/mpc.py (NmpcController, #16) is not in this tree yet; no row'
 
@@ -331,17 +333,24 @@ def policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
     """
     Return the (M, K + 1, 2) paths of one open-loop policy through M noise sequences.
 
-    On the setup's own model (conditions None, or conditions that are the model's) the batched
-    kernel flies them; otherwise a plain loop with the policy's commands (and the depth hold)
-    computed on the setup's model and the physics of the conditions.
+    The batched kernel flies them on the setup's own model (conditions None, or the model's),
+    and under other conditions when it can (a current needs RolloutSetup.current) and the
+    injected fault is the one reported; otherwise a plain loop with the policy's commands (and
+    the depth hold) computed on the setup's model and the physics of the conditions.
     """
     conditions = conditions or RunConditions()
     truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
     faults = conditions.true_faults(setup.faults)
     current = conditions.current_ned
-    if truth is setup.vehicle and faults == setup.faults and current is None:
+    model = truth is setup.vehicle and current is None
+    if faults == setup.faults and (model or _KERNEL_HAS_CURRENT):
+        # The kernel flies the truth exactly: the policy's commands do not depend on the
+        # vehicle, and the depth hold's gains and faults are the same (tested against the loop).
+        flown = setup if model else setup.with_changes(
+            vehicle=truth, driven=setup.driven,
+            current=(0.0, 0.0, 0.0) if current is None else tuple(current))
         runs = noise.shape[0]
-        result = batched_rollout(setup, np.repeat(np.asarray(theta)[None, :], runs, axis=0),
+        result = batched_rollout(flown, np.repeat(np.asarray(theta)[None, :], runs, axis=0),
                                  noise, record=True)
         return result.states[:, :, :2]
     return _parallel(_policy_paths, [(setup, np.asarray(theta), chunk, truth, faults, current)
