@@ -270,8 +270,11 @@ def test_best_records_keeps_the_best_of_near_duplicates() -> None:
 def threaded_client():
     """Yield a client of an in-process Dask cluster of two threads (the stand-in is cheap)."""
     from distributed import Client, LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    # tcp on 127.0.0.1, so that the scheduler's HTTP endpoints listen on loopback too.
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol='tcp://',
+                      host='127.0.0.1', dashboard_address=None,
+                      scheduler_kwargs={'dashboard_address': '127.0.0.1:0'}) as cluster, \
+            Client(cluster) as client:
         yield client
 
 
@@ -320,6 +323,8 @@ def test_campaign_writes_report_and_plans(tmp_path, threaded_client) -> None:
     assert plans and {sid for sid, _ in plans} <= {s.scenario_id for s in specs}
     records = [plf.PlanRecord.from_dict(plan) for _, plan in plans]
     assert all(len(r.theta) == 16 for r in records)
+    methods = {sid.rsplit('-', 2)[1] for sid, _ in plans}
+    assert methods == {'paper', 'recovery'}         # records and (setup, theta, error) tuples
 
 
 def test_outcome_counts_exclude_infeasible_and_errors() -> None:

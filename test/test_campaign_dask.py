@@ -16,8 +16,9 @@
 Campaigns on real Dask processes: a scheduler and two workers on 127.0.0.1, and the CLI.
 
 The scheduler picks a free port itself (--port 0) and writes its address to a scheduler file;
-the client waits for that file and for the workers with timeouts. No dashboards. Every process
-is killed at teardown.
+the client waits for that file and for the workers with timeouts. No dashboards, and the HTTP
+endpoints every Dask server keeps (health, metrics) on 127.0.0.1 too: their default is every
+interface. Every process is killed at teardown.
 """
 
 from collections.abc import Iterator
@@ -37,6 +38,7 @@ import yaml
 
 NAMES = ('surge_port', 'surge_starboard', 'heave_bow', 'heave_stern', 'sway')
 STANDIN = 'auv_fault_recovery.campaign.standin:fly_method'
+LOOPBACK = '127.0.0.1'
 READY_TIMEOUT_S = 90.0           # interpreters and imports on a loaded 2-core machine
 CAMPAIGN = {'flight': STANDIN,
             'faults': [{'type': 'dead'}, {'type': 'stuck', 'value': 0.3}],
@@ -67,6 +69,7 @@ def dask_processes(folder: Path, workers: int = 2) -> Iterator:
     try:
         start('scheduler', ['distributed.cli.dask_scheduler', '--host', '127.0.0.1',
                             '--port', '0', '--no-dashboard',
+                            '--dashboard-address', f'{LOOPBACK}:0',
                             '--scheduler-file', str(scheduler_file)])
         client = Client(scheduler_file=str(scheduler_file), timeout=READY_TIMEOUT_S)
         address = client.scheduler.address
@@ -74,6 +77,7 @@ def dask_processes(folder: Path, workers: int = 2) -> Iterator:
         worker_processes = [
             start(f'worker{k}', ['distributed.cli.dask_worker', address, '--host', '127.0.0.1',
                                  '--nthreads', '1', '--no-nanny', '--no-dashboard',
+                                 '--dashboard-address', f'{LOOPBACK}:0',
                                  '--name', f'worker{k}'])
             for k in range(workers)]
         client.wait_for_workers(workers, timeout=READY_TIMEOUT_S)

@@ -52,6 +52,7 @@ from auv_fault_recovery.campaign.results import as_bool, make_row, read_rows, Re
 
 PLANS_NAME = 'plans.jsonl'
 CONNECT_TIMEOUT_S = 60.0
+LOOPBACK = '127.0.0.1'
 ERROR_CHARS = 400
 _FLIGHTS: dict = {}
 
@@ -111,6 +112,20 @@ def _error_text(error: BaseException) -> str:
     return text[:ERROR_CHARS]
 
 
+def _plan_data(plan) -> dict:
+    """
+    Return a flight's plan as plan library file data.
+
+    A flight may return PlanRecords (anything with as_dict) or, to keep core/ free of this
+    package, (RolloutSetup, theta, predicted final error m) tuples, converted here.
+    """
+    if hasattr(plan, 'as_dict'):
+        return plan.as_dict()
+    from auv_fault_recovery.campaign.plan_library_file import PlanRecord
+    setup, theta, predicted = plan
+    return PlanRecord.from_setup(setup, theta, predicted_final_error_m=predicted).as_dict()
+
+
 def run_task(task: dict, flight_path: str, record_plans: bool = False) -> dict:
     """
     Fly one scenario (on a worker) and return its result fields, plans and timing.
@@ -128,7 +143,7 @@ def run_task(task: dict, flight_path: str, record_plans: bool = False) -> dict:
         fields = dict(fields)
         fields.pop('plans', None)
         for plan in getattr(result, 'plans', None) or ():
-            plans.append(plan.as_dict() if hasattr(plan, 'as_dict') else dict(plan))
+            plans.append(_plan_data(plan))
     except Exception as error:  # noqa: B902 - a scenario that raises is a result, not a crash
         fields = {'method': task['method'], 'reached': False, 'feasible': None}
         plans, exception = [], _error_text(error)
@@ -153,8 +168,10 @@ def campaign_client(scheduler: str | None = None, workers: int | None = None,
         raise ValueError(f'workers must be >= 1, got {workers}')
     # One thread per worker process: the flights are CPU bound (numba, numpy), so processes,
     # not threads, use the cores; distributed also sets OMP/MKL/OpenBLAS threads to 1 in them.
+    # No dashboard; the scheduler's HTTP endpoints (health, metrics) on a free loopback port.
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host='127.0.0.1', dashboard_address=None,
+                      host=LOOPBACK, dashboard_address=None,
+                      scheduler_kwargs={'dashboard_address': f'{LOOPBACK}:0'},
                       silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
 

@@ -32,6 +32,9 @@ import time
 import zlib
 
 from auv_fault_recovery.campaign.plan_library_file import PlanRecord
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.rollout import initial_state, RolloutSetup
+from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 
 METHODS = ('none', 'reallocation', 'top1', 'paper', 'recovery')
@@ -71,7 +74,7 @@ class FlightResult:
     strategy: str
     compute_s: float
     error: str = ''
-    plans: tuple = ()
+    plans: tuple = ()          # PlanRecords or (RolloutSetup, theta, predicted error m)
 
     def as_row(self) -> dict:
         """Return the result as a table row (without the plans)."""
@@ -112,8 +115,14 @@ def fly_method(scenario: FlightScenario, method: str, overrides: dict | None = N
             near_time = (k + 1) * dt
     error = float(np.linalg.norm(goal - position))
     plans = ()
-    if record_plans and method in ('paper', 'recovery'):
-        theta = rng.normal(0.0, 0.1, 16)
+    theta = rng.normal(0.0, 0.1, 16)
+    if record_plans and method == 'recovery':
+        # The (RolloutSetup, theta, predicted error) form core/closed_loop.py can return.
+        vehicle = load_default_vehicle()
+        setup = RolloutSetup(vehicle, FaultState.with_dead(5, [0]), tuple(initial_state(
+            vehicle, position=(0.0, 0.0, 5.0))), tuple(goal), horizon=scenario.duration_s)
+        plans = ((setup, theta, error),)
+    elif record_plans and method == 'paper':
         plans = (PlanRecord(efficiency=(0.0, 1.0, 1.0, 1.0, 1.0),
                             stuck_command=(None,) * 5, inverted=(False,) * 5, driven=(1, 4),
                             relative_goal=tuple(goal),
