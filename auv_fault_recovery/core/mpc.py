@@ -23,7 +23,8 @@ Model (reduced horizontal model of the vehicle config, derived here, not hand-wr
   rows: the exact zero-order-hold rotor lag, thrust gain_j max_j |s_j| s_j through the (X, Y, N)
   rows of B (gain = efficiency, negative when inverted), the semi-implicit Euler velocity step
   with the damping implicit (diagonal M of (u, v, r), C_RB(nu) nu + C_A(nu_r) nu_r with nu_r the
-  velocity relative to a constant current), then the position with the old heading. Left out:
+  velocity relative to a constant current, and the current's turning in the body, M_A nu_c_dot),
+  then the position with the old heading. Left out:
   roll, pitch and heave (held level and at depth by the metacentric height and by the depth
   hold of `rollout.hold_commands`, which `command` flies on the vertical thrusters), and M's
   surge-pitch / sway-roll coupling (m z_g = 4.9 kg m against 147 kg). Measured
@@ -303,9 +304,11 @@ class ReducedModel:
         v_c = -sin(psi) * current_ned[0] + cos(psi) * current_ned[1]
         u_r, v_r = u - u_c, v - v_c
         rb, ad = self._rigid, self._added
-        # C_RB(nu) nu + C_A(nu_r) nu_r for diagonal 3-DOF mass matrices (Fossen 2011, 6.43).
-        explicit = (-rb[1] * v * r - ad[1] * v_r * r,
-                    rb[0] * u * r + ad[0] * u_r * r,
+        # C_RB(nu) nu + C_A(nu_r) nu_r - M_A nu_c_dot for diagonal 3-DOF mass matrices
+        # (Fossen 2011, 6.43; nu_c_dot = -omega x nu_c = (r v_c, -r u_c, 0) as in
+        # dynamics.current_acceleration).
+        explicit = (-rb[1] * v * r - ad[1] * v_r * r - ad[0] * r * v_c,
+                    rb[0] * u * r + ad[0] * u_r * r + ad[1] * r * u_c,
                     (rb[1] - rb[0]) * u * v + (ad[1] - ad[0]) * u_r * v_r)
         relative = (u_r, v_r, r)
         current = (u_c, v_c, 0.0)
