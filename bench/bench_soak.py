@@ -54,6 +54,7 @@ NOMINAL_S = 10.0              # sim s of nominal cruising before each fault
 GOAL_AHEAD_M = 12.0           # 17 s at the 0.7 m/s top speed: cruising when the fault comes
 SURGE_THRUSTERS = (0, 1)
 STAGE_TIMEOUT_S = 60.0        # wall s for each stage (isolation, plan, clear)
+STARTUP_TIMEOUT_S = 300.0     # wall s for the nodes to come up (imports take minutes under load)
 RSS_PERIOD_S = 1.0            # wall s between memory samples
 
 
@@ -215,8 +216,9 @@ def soak(loop: Loop, minutes: int) -> tuple[int, int, float]:
     """Run the fault cycles; return (recovered, injected, sim time of the start)."""
     from auv_fault_recovery.core.faults import FaultState
 
-    if not loop.mock.wait_for_services(60.0) or not loop.wait_for(
-            lambda: loop.position is not None and loop.sim_s > 0.0 and loop.faults):
+    if not loop.mock.wait_for_services(STARTUP_TIMEOUT_S) or not loop.wait_for(
+            lambda: loop.position is not None and loop.sim_s > 0.0 and loop.faults,
+            STARTUP_TIMEOUT_S):
         raise RuntimeError(f'the nodes did not come up: {loop.alive()}')
     recovered = injected = 0
     start_s = loop.sim_s
