@@ -891,13 +891,15 @@ def reference_flight(controller: NmpcController, start_state: np.ndarray, dt: fl
     return np.array(states), np.array(commands)
 
 
-def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray,
-                       gains=None):
+def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray | None = None,
+                       perturbation=None, gains=None):
     """
     Return the robustness proxy of the NMPC: S noisy runs as a rollout.RolloutResult.
 
-    For the portfolio's robustness table (the same setup and noise as the candidate
-    policies: setup is a rollout.RolloutSetup, noise (S, K, n)). The NMPC's own closed-loop
+    For the portfolio's robustness table (the same setup, noise and perturbation as the
+    candidate policies: setup is a rollout.RolloutSetup, noise (S, K, n), perturbation an
+    optional uncertainty.ModelPerturbation of S runs; gains: feedback.FeedbackGains of the
+    tracking law, None = its defaults). The controller should assume setup.current. The NMPC's own closed-loop
     noisy runs do not fit a recovery's budget: 30 runs of 60 s are 3,600 solves, 150 to 250 s
     of CPU here (bench/bench_mpc.py), against a planning deadline of 0.8 s. The proxy: one
     solve from setup.start (skipped when the controller already holds a solution for t = 0),
@@ -916,9 +918,8 @@ def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray,
     if controller.solution is None or controller.solution.t != 0.0:
         controller.reset()
         controller.solve(0.0, start)
-    # The kernel's runs have no current (the rollouts' perturbation argument is not there
-    # yet), so the reference is flown without one either.
-    states, commands = reference_flight(controller, start, setup.dt)
+    # The reference in the planning model's water, as the runs are flown.
+    states, commands = reference_flight(controller, start, setup.dt, setup.current)
     law = feedback.TrackingFeedback(controller.vehicle, controller.faults, states, commands,
                                     setup.dt, tuple(controller.goal), controller.z_ref, gains)
-    return feedback.batched_feedback_rollout(setup, law, noise)
+    return feedback.batched_feedback_rollout(setup, law, noise, perturbation=perturbation)
