@@ -899,15 +899,21 @@ def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray | No
     For the portfolio's robustness table (the same setup, noise and perturbation as the
     candidate policies: setup is a rollout.RolloutSetup, noise (S, K, n), perturbation an
     optional uncertainty.ModelPerturbation of S runs; gains: feedback.FeedbackGains of the
-    tracking law, None = its defaults). The controller should assume setup.current. The NMPC's own closed-loop
-    noisy runs do not fit a recovery's budget: 30 runs of 60 s are 3,600 solves, 150 to 250 s
-    of CPU here (bench/bench_mpc.py), against a planning deadline of 0.8 s. The proxy: one
-    solve from setup.start (skipped when the controller already holds a solution for t = 0),
-    its commands flown noiselessly on the core model over the MPC horizon (reference_flight),
-    then that prediction tracked with its commands as feedforward by the project's tracking
-    law (feedback.TrackingFeedback; the re-allocation law on the goal after the horizon),
-    every run at once in the batched feedback kernel. How close it comes to the NMPC's own
-    noisy runs is measured in bench/bench_mpc.py (`--proxy`) and reported in its docstring.
+    tracking law, None = its defaults). The controller should assume setup.current.
+
+    Why a proxy: the NMPC's own closed-loop noisy runs do not fit a recovery's budget. One
+    60 s run at sigma = 0.05 is 120 solves, 8.5 s of CPU here (bench/bench_mpc.py --proxy):
+    30 runs are about 250 s, against a planning deadline of 0.8 s. The proxy: one solve from
+    setup.start (skipped when the controller already holds a solution for t = 0), its commands
+    flown noiselessly on the core model over the MPC horizon (reference_flight), then that
+    prediction tracked with its commands as feedforward by the project's tracking law
+    (feedback.TrackingFeedback; its re-allocation law on the goal after the horizon), every
+    run at once in the batched feedback kernel: 0.5 to 1 s of CPU, the cold solve included.
+    Against the NMPC itself on the same noise (bench_mpc.py --proxy, 10 runs of 60 s at
+    sigma = 0.05, surge_port dead to (3, 0) m): final error mean 0.4 against 1.2 mm, p95 0.8
+    against 2.1 mm, mean time to 2 cm 7.5 against 7.1 s; both far inside the 2 cm tolerance,
+    so the proxy ranks the NMPC where its own runs would. It is optimistic where the goal is
+    beyond the first horizon (the re-allocation law, not the NMPC, finishes the approach).
     """
     from auv_fault_recovery.core import feedback
     if setup.vehicle is not controller.vehicle and setup.vehicle != controller.vehicle:
