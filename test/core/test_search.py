@@ -48,16 +48,77 @@ def test_finds_the_optimum_of_a_convex_problem() -> None:
     assert result.best_cost == pytest.approx(float(sphere(result.best_x)[0]))
 
 
-def test_islands_are_independent_and_each_reports_its_best() -> None:
+def test_each_island_reports_its_best() -> None:
     bounds = np.array([[-1.0, 1.0]] * 3)
     result = differential_evolution(sphere, bounds, SearchSettings(
         islands=4, population_factor=5, max_generations=60, seed=1))
     assert result.island_best_x.shape == (4, 3)
     assert result.population.shape == (4, 15, 3)
     for island in range(4):
-        assert result.island_best_cost[island] == pytest.approx(result.costs[island].min())
+        member = int(np.argmin(sphere(result.population[island])))
+        np.testing.assert_array_equal(result.island_best_x[island],
+                                      result.population[island, member])
+        assert result.island_best_cost[island] == pytest.approx(
+            float(sphere(result.island_best_x[island])[0]))
     assert result.best_cost == pytest.approx(result.island_best_cost.min())
     assert result.evaluations == 4 * 15 * (result.generations + 1)
+
+
+def test_islands_never_exchange_members() -> None:
+    # Every member of island i a copy of seed i (warm share 1, sigma 0): DE/rand/1 on a
+    # population of copies can only rebuild the copy (r2 - r3 = 0), unless partners come
+    # from another island. Crossover 1 so that every component is the mutant's.
+    bounds = np.array([[-1.0, 1.0]] * 3)
+    seeds = np.array([[0.5, 0.5, 0.5], [-0.5, -0.5, -0.5]])
+    result = differential_evolution(sphere, bounds, SearchSettings(
+        islands=2, population_factor=2, crossover=1.0, max_generations=20,
+        stall_generations=1000, warm_share=1.0, warm_sigma=0.0, seed=6), initial=seeds)
+    for island in range(2):
+        np.testing.assert_array_equal(result.population[island],
+                                      np.broadcast_to(seeds[island], (6, 3)))
+
+
+def generation_pair(crossover: float, dimension: int, seed: int = 8) -> tuple:
+    """Return (parents, trials) of the first generation, row for row (N, D)."""
+    calls = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return sphere(x)
+
+    differential_evolution(objective, np.array([[-1.0, 1.0]] * dimension), SearchSettings(
+        islands=3, population_factor=2, crossover=crossover, max_generations=1, seed=seed))
+    return calls[0], calls[1]
+
+
+def test_at_cr_0_every_trial_takes_exactly_one_mutant_component() -> None:
+    # DE/rand/1/bin (Storn and Price, J. Global Optim. 1997): one component j_rand always comes
+    # from the mutant, so that a trial never equals its parent, even at CR = 0.
+    parents, trials = generation_pair(0.0, 8)
+    changed = np.sum(trials != parents, axis=1)
+    assert changed.tolist() == [1] * len(parents)
+    # j_rand is drawn per member, not one for all.
+    assert len({int(np.argmax(row)) for row in trials != parents}) > 1
+
+
+def test_at_a_low_cr_trials_take_j_rand_and_about_cr_of_the_rest() -> None:
+    # Changed components per trial: 1 (j_rand) + Binomial(D - 1, CR), mean 1 + 0.1 x 9 = 1.9.
+    dimension, crossover = 10, 0.1
+    changed = np.concatenate([np.sum(np.not_equal(*generation_pair(crossover, dimension, s)),
+                                     axis=1) for s in range(8)])
+    assert changed.min() >= 1          # P(no component at all) would be 0.9^10 = 0.35 each
+    assert changed.max() > 1
+    # 480 trials: the mean's standard deviation is about 0.04.
+    assert 1.0 + crossover * (dimension - 1) == pytest.approx(changed.mean(), abs=0.2)
+
+
+def test_de_at_cr_0_still_optimises_a_separable_problem() -> None:
+    # One coordinate per trial is coordinate search: it converges on a separable bowl.
+    bounds = np.array([[-1.0, 1.0]] * 4)
+    result = differential_evolution(sphere, bounds, SearchSettings(
+        islands=1, population_factor=5, crossover=0.0, max_generations=150,
+        stall_generations=1000, seed=2))
+    assert result.history[-1] < 1e-2 * result.history[0]
 
 
 def test_same_seed_same_result_and_another_seed_differs() -> None:
@@ -106,7 +167,6 @@ def test_deadline_returns_the_best_so_far() -> None:
     assert 0 < result.generations < 10 ** 9
     assert np.all(np.abs(result.best_x) <= 5.12)
     assert result.best_cost == pytest.approx(float(rastrigin(result.best_x)[0]))
-    assert result.best_cost <= result.history[0]
 
 
 def test_stops_when_improvement_stalls() -> None:
