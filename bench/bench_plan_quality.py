@@ -204,10 +204,11 @@ def main() -> None:
         totals = np.array([row['total_s'] for row in results[mode]])
         default = np.array([row['total_s'] for row, case in zip(results[mode], all_cases)
                             if case[0] == 'dead surge_port'])
+        default_text = f' (default scenario {np.median(default):.3f} s)' if len(default) \
+            else ''
         print(f'{mode}: selected noiseless final error p50 {np.median(errors):.4f} m, p95 '
               f'{np.percentile(errors, 95):.4f} m, max {errors.max():.4f} m over '
-              f'{len(errors)} cases; compute p50 {np.median(totals):.3f} s (default scenario '
-              f'{np.median(default):.3f} s)')
+              f'{len(errors)} cases; compute p50 {np.median(totals):.3f} s{default_text}')
     final = options.modes[-1]
     errors = np.array([row['selected_error'] for row in results[final]])
     totals = np.array([row['total_s'] for row in results[final]])
