@@ -31,6 +31,7 @@ import subprocess
 import sys
 
 from auv_fault_recovery.campaign.grid import campaign_config_from_dict, expand
+from auv_fault_recovery.campaign.plan_library_file import load_plan_library
 from auv_fault_recovery.campaign.results import comparable_rows, TABLE_NAME
 from auv_fault_recovery.campaign.runner import campaign_client, flight_methods, run_campaign
 import pytest
@@ -136,11 +137,16 @@ def test_cli_runs_resumes_and_ends_with_the_campaign_line(tmp_path) -> None:
     config.write_text(yaml.safe_dump(CAMPAIGN))
     command = [sys.executable, '-m', 'auv_fault_recovery.campaign.cli', str(config),
                '--workers', '1', '--output', str(tmp_path / 'out'), '--no-report']
-    first = subprocess.run(command + ['--limit', '6'], capture_output=True, text=True,
-                           timeout=300)
+    library = tmp_path / 'plans.json'
+    first = subprocess.run(command + ['--limit', '6', '--export-plans', str(library)],
+                           capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stderr
     assert re.fullmatch(r'CAMPAIGN scenarios=6 failed=1 success=[0-9.]+ wall_s=[0-9.]+',
                         first.stdout.strip().splitlines()[-1])
+    records = load_plan_library(library, vehicle='girona500')
+    first_ids = [spec.scenario_id for spec in campaign_specs()[:6]]
+    assert records and {r.source.split('-')[-2] for r in records} <= {'paper', 'recovery'}
+    assert all(r.source in first_ids for r in records)
     second = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert second.returncode == 0, second.stderr
     total = len(campaign_specs())

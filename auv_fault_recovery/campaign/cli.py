@@ -103,8 +103,10 @@ def main(argv: list | None = None) -> int:
     if args.export_plans is not None:
         from auv_fault_recovery.campaign import plan_library_file as plf
         ids = {row['scenario_id'] for row in outcome.rows}
-        records = plf.best_records(plf.PlanRecord.from_dict(plan)
-                                   for _, plan in runner.read_plans(output, ids))
+        # A plan without a source names the scenario that flew it.
+        records = plf.best_records(
+            plf.PlanRecord.from_dict({**plan, 'source': plan.get('source') or sid})
+            for sid, plan in runner.read_plans(output, ids))
         plf.save_plan_library(args.export_plans, records, vehicle=vehicle.name)
         print(f'plan library: {len(records)} plans to {args.export_plans}', flush=True)
     if not args.no_report:
