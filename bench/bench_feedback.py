@@ -30,7 +30,8 @@ Benchmark of the feedback strategies (issue #10): kernel throughput and the faul
 
 BENCH lines: feedback_rollout_throughput (re-allocation), feedback_tracking_throughput,
 feedback_speedup_vs_reference, feedback_matrix_success (share of runs ending within 0.2 m)
-and feedback_matrix_final_error_p95_m.
+and feedback_matrix_final_error_p95_m, over the cells where the position can be held (stuck
+sway cannot: counted apart).
 """
 
 import argparse
@@ -44,7 +45,8 @@ import time  # noqa: E402
 
 from auv_fault_recovery.core import feedback  # noqa: E402
 from auv_fault_recovery.core.faults import FaultState  # noqa: E402
-from auv_fault_recovery.core.rollout import initial_state, RolloutSetup  # noqa: E402
+from auv_fault_recovery.core.rollout import batched_rollout, initial_state  # noqa: E402
+from auv_fault_recovery.core.rollout import RolloutSetup  # noqa: E402
 from auv_fault_recovery.core.vehicle import load_default_vehicle  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -97,6 +99,14 @@ def throughput(vehicle) -> None:
         rates[name] = steps / best
         print(f'{name}: S = {RUNS}, K = {setup.steps}: best {1e3 * best:.2f} ms of {REPEATS} '
               f'calls, {rates[name]:.3g} candidate-steps/s')
+    # The open-loop kernel on the same scenario and S, in the same process: the load of a
+    # shared machine slows both alike, so their ratio is the figure to compare.
+    thetas = np.zeros((RUNS, setup.parameter_count))
+    batched_rollout(setup, thetas[:2], noise[:2])
+    best = best_time(lambda: batched_rollout(setup, thetas, noise), REPEATS)
+    print(f'open-loop kernel (batched_rollout), same S and noise: {steps / best:.3g} '
+          f'candidate-steps/s; re-allocation at {rates["reallocation"] * best / steps:.2f} '
+          f'of it')
     start = time.perf_counter()
     for s in range(REFERENCE_RUNS):
         feedback.feedback_reference_rollout(setup, law, noise[s])
@@ -119,6 +129,7 @@ def matrix(vehicle, runs: int) -> None:
     print(f'| fault | thruster | start | mode | {header} |')
     print('|---' * (4 + len(GOALS)) + '|')
     errors = []
+    apart = []
     for kind, value in FAULTS:
         for thruster in THRUSTERS:
             index = vehicle.thruster_names.index(thruster)
@@ -130,7 +141,7 @@ def matrix(vehicle, runs: int) -> None:
                     law = feedback.ReallocationFeedback(vehicle, faults, goal + (DEPTH,), DEPTH)
                     result = feedback.batched_feedback_rollout(setup, law, noise)
                     error = np.linalg.norm(result.final_state[:, :2] - np.array(goal), axis=1)
-                    errors.append(error)
+                    (errors if law.allocation.holds_position else apart).append(error)
                     hit = float(np.median(result.time_to_target))
                     cells.append(f'{error.mean():.3f} / {hit:.1f}' if np.isfinite(hit) else
                                  f'{error.mean():.3f} / never')
@@ -138,6 +149,11 @@ def matrix(vehicle, runs: int) -> None:
                 print(f'| {label} | {thruster} | {start_name} | {law.allocation.mode_name} | '
                       + ' | '.join(cells) + ' |', flush=True)
     errors = np.concatenate(errors)
+    if apart:
+        apart = np.concatenate(apart)
+        print(f'counted apart (the position cannot be held, PlanarAllocation.holds_position): '
+              f'{apart.size} runs, {np.mean(apart <= SUCCESS_M):.0%} within {SUCCESS_M} m at '
+              f'the end')
     print(f'BENCH feedback_matrix_success {np.mean(errors <= SUCCESS_M):.4g}')
     print(f'BENCH feedback_matrix_final_error_p95_m {np.percentile(errors, 95):.4g}')
 

@@ -27,7 +27,7 @@ import math
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core import feedback
-from auv_fault_recovery.core._kernel import model_constants
+from auv_fault_recovery.core._kernel import model_constants, perturbation_rows
 from auv_fault_recovery.core._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
 from auv_fault_recovery.core._kernel_passes import PASSES_DIGEST, record_state
 from auv_fault_recovery.core._kernel_passes import rigid_body_pass, thruster_pass
@@ -137,18 +137,18 @@ def _full_heading_demand(gains, planar, goal_x, goal_y, px, py, qw, qx, qy, qz, 
         ex = goal_x[s] - px[s]
         ey = goal_y[s] - py[s]
         distance = math.sqrt(ex * ex + ey * ey)
-        if distance > 2.0 * los:
-            held[s] = 0.0
-        if held[s] == 0.0 and distance <= los:
-            held[s] = 1.0
-            held_c[s] = c
-            held_s[s] = sn
-        if held[s] == 0.0:
-            ref_c = ex / distance
-            ref_s = ey / distance
-        else:
-            ref_c = held_c[s]
-            ref_s = held_s[s]
+        # The held heading as selects, no branch (the loop stays vectorisable): cleared
+        # beyond 2 los, set to the current heading on entering los, LOS bearing when unset.
+        holding = (held[s] != 0.0) & (distance <= 2.0 * los)
+        entering = (not holding) & (distance <= los)
+        ref_c = held_c[s] if holding else c
+        ref_s = held_s[s] if holding else sn
+        held_c[s] = ref_c
+        held_s[s] = ref_s
+        holding = holding | entering
+        held[s] = 1.0 if holding else 0.0
+        ref_c = ref_c if holding else ex / distance
+        ref_s = ref_s if holding else ey / distance
         r_d = min(max(k_psi * _heading_error(ref_c, ref_s, c, sn), -r_max), r_max)
         w0 = qw[s]
         x0 = qx[s]
@@ -463,8 +463,7 @@ def _plan_rows(law, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:
 
 
 def run(setup: RolloutSetup, spec: 'feedback.FeedbackSpec', n_runs: int,
-        noise: np.ndarray | None, perturbation_rows: tuple | None,
-        record: bool) -> RolloutResult:
+        noise: np.ndarray | None, perturbation, record: bool) -> RolloutResult:
     """Run the kernel for S runs of one strategy; see feedback.batched_feedback_rollout."""
     n = setup.vehicle.thruster_count
     law = spec.controller(setup.vehicle, setup.faults, 0)
@@ -485,12 +484,7 @@ def run(setup: RolloutSetup, spec: 'feedback.FeedbackSpec', n_runs: int,
     time_to_target = np.empty(n_runs)
     final = np.empty((n_runs, size))
     c = model_constants(setup)
-    if perturbation_rows is None:
-        ones = np.ones(n_runs)
-        thrust_scale, added_mass_scale, damping_scale = ones, ones, ones
-        current = np.zeros((3, n_runs))
-    else:
-        thrust_scale, added_mass_scale, damping_scale, current = perturbation_rows
+    rows = perturbation_rows(setup, perturbation, n_runs)
     goal_x = np.full(n_runs, spec.goal_xyz[0])
     goal_y = np.full(n_runs, spec.goal_xyz[1])
     _feedback(np.array(setup.start), n_runs, 0 if spec.kind == 'reallocation' else 1,
@@ -504,8 +498,9 @@ def run(setup: RolloutSetup, spec: 'feedback.FeedbackSpec', n_runs: int,
               c['lag'], c['allocation_t'], c['m_rb'], c['added_mass'], c['lin'], c['quad'],
               c['net_weight'], c['moment_arm'], c['kp'], c['kd'], setup.dt, setup.steps,
               np.array(setup.target), np.array(setup.target_velocity), setup.velocity_weight,
-              setup.tolerance, noise_t, noise is not None, thrust_scale, added_mass_scale,
-              damping_scale, current, record, states, commands, cost, time_to_target, final)
+              setup.tolerance, noise_t, noise is not None, rows['thrust_scale'],
+              rows['added_mass_scale'], rows['damping_scale'], rows['current_ned'], record,
+              states, commands, cost, time_to_target, final)
     return RolloutResult(cost=cost, time_to_target=time_to_target, final_state=final,
                          states=states if record else None,
                          commands=commands if record else None)

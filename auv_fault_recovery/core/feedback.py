@@ -241,6 +241,24 @@ class PlanarAllocation:
             vehicle.buoyancy * np.array(vehicle.center_of_buoyancy)
 
     @property
+    def holds_position(self) -> bool:
+        """
+        Return True when the vehicle can stop and stay on a point.
+
+        That needs a planar force of the controllable thrusters that cancels the stuck
+        wrench's force. Stuck sway, with the sway direction lost, cannot: its 8.1 N at 0.3
+        acts across d with nothing to oppose it, and the vehicle circles the goal 0.2 to 0.9 m
+        off (bench_feedback).
+        """
+        if self.mode == MODE_FULL:
+            return True
+        if self.mode == MODE_STEERED:
+            d = self.direction
+            across = d[0] * self.stuck_wrench[1] - d[1] * self.stuck_wrench[0]
+            return abs(across) <= 1e-9 * max(1.0, float(np.abs(self.stuck_wrench).max()))
+        return False
+
+    @property
     def mode_name(self) -> str:
         """Return 'none', 'full' or 'steered'."""
         return MODE_NAMES[self.mode]
@@ -626,14 +644,6 @@ class FeedbackSpec:
                                 self.gains, self.final_hold)
 
 
-def _perturbed_step(setup, perturbation, run: int):
-    """Return step(state, command) of one run of the (possibly perturbed) model."""
-    if perturbation is None:
-        return lambda state, command: rollout.simulate_step(setup.vehicle, setup.faults, state,
-                                                            command, setup.dt)
-    raise ValueError('perturbation: not supported yet')
-
-
 def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = None,
                                perturbation=None) -> rollout.RolloutResult:
     """
@@ -642,7 +652,10 @@ def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = Non
     setup: rollout.RolloutSetup (its start, target, horizon, dt, tolerance and cost weights;
     its driven thrusters and basis are not used). controller: ReallocationFeedback or
     TrackingFeedback, reset first. noise: optional (K, n) command noise, added before
-    saturation. Cost and time to target as rollout.reference_rollout (eq. 2).
+    saturation. perturbation: optional single-run uncertainty.ModelPerturbation (S = 1, e.g.
+    .row(i)): the vehicle flown is rollout.run_model(setup, perturbation), in setup.current
+    plus the run's current, while the law keeps its own (nominal) model: the mismatch.
+    Cost and time to target as rollout.reference_rollout (eq. 2).
     """
     n = setup.vehicle.thruster_count
     steps = setup.steps
@@ -650,7 +663,7 @@ def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = Non
         noise = np.asarray(noise, dtype=float)
         if noise.shape != (steps, n):
             raise ValueError(f'noise: expected ({steps}, {n}), got {noise.shape}')
-    step = _perturbed_step(setup, perturbation, 0)
+    vehicle, current = rollout.run_model(setup, perturbation)
     controller.reset()
     target = np.array(setup.target)
     state = np.array(setup.start)
@@ -667,7 +680,7 @@ def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = Non
         if noise is not None:
             command = command + noise[k]
         applied.append(rollout.saturate(setup.vehicle, setup.faults, command))
-        state = step(state, command)
+        state = rollout.simulate_step(vehicle, setup.faults, state, command, setup.dt, current)
         states.append(state)
     if np.linalg.norm(state[:2] - target) <= setup.tolerance and math.isinf(time_to_target):
         time_to_target = steps * setup.dt
@@ -686,7 +699,9 @@ def batched_feedback_rollout(setup, spec, noise: np.ndarray | None = None, pertu
     setup: rollout.RolloutSetup (model, faults, start, target, horizon, dt, cost); the law
     uses the setup's vehicle and faults. spec: a FeedbackSpec, or a ReallocationFeedback /
     TrackingFeedback (its spec()). S is the number of the spec's plans (tracking, one per run),
-    or noise's first axis (S, K, n), or 1; a spec of one plan is flown by every run.
+    or noise's first axis (S, K, n), or the perturbation's runs, or 1; a spec of one plan is
+    flown by every run. perturbation: optional uncertainty.ModelPerturbation of S runs (model
+    factors and current of each run, added to setup.current; the law keeps its nominal model).
     record: also return the states (S, K + 1, size) and applied commands (S, K, n).
     The kernel releases the GIL. Same law and physics as feedback_reference_rollout.
     """
@@ -707,6 +722,9 @@ def batched_feedback_rollout(setup, spec, noise: np.ndarray | None = None, pertu
                              f'(or any S for one plan), got {noise.shape}')
         runs = noise.shape[0]
     if perturbation is not None:
-        raise ValueError('perturbation: not supported yet (needs core/uncertainty.py)')
+        if runs == 1 and noise is None and spec.runs == 1:
+            runs = perturbation.runs
+        if perturbation.runs != runs:
+            raise ValueError(f'perturbation: expected {runs} runs, got {perturbation.runs}')
     from auv_fault_recovery.core import _feedback_kernel
-    return _feedback_kernel.run(setup, spec, runs, noise, None, record)
+    return _feedback_kernel.run(setup, spec, runs, noise, perturbation, record)

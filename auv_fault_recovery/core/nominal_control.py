@@ -152,6 +152,10 @@ class NominalController:
 
         Dead and stuck thrusters are left out; partial and inverted ones stay in with their
         thrust gain. A stuck thruster's thrust is not compensated (it acts as a disturbance).
+        Kept as it was (the demo's baseline (b)): from rest with a surge thruster dead, its
+        least squares over (X, Y, N) trades the surge demand against the yaw demand and it
+        parks 2 to 10 m off (issues #10, #16). feedback.ReallocationFeedback is the law that
+        reaches the goal there (position first, the heading in the null space).
         """
         if faults.thruster_count != vehicle.thruster_count:
             raise ValueError(f'fault state has {faults.thruster_count} thrusters, vehicle '

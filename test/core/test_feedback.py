@@ -21,6 +21,7 @@ from auv_fault_recovery.core.feedback import feedback_reference_rollout, Feedbac
 from auv_fault_recovery.core.feedback import FeedbackSpec, PlanarAllocation
 from auv_fault_recovery.core.feedback import ReallocationFeedback, TrackingFeedback
 from auv_fault_recovery.core.rollout import initial_state, RolloutSetup, simulate_step
+from auv_fault_recovery.core.uncertainty import UncertaintyModel
 import numpy as np
 import pytest
 
@@ -103,6 +104,29 @@ def test_tracking_kernel_equals_the_reference_with_one_plan_per_run(vehicle, nam
     assert_same(batched, references)
 
 
+@pytest.mark.parametrize('kind', ['reallocation', 'tracking'])
+def test_kernel_equals_the_reference_under_model_mismatch_and_current(vehicle, kind) -> None:
+    faults = FAULT_CASES['surge_port stuck']
+    goal = (2.0, -1.0, DEPTH)
+    setup = setup_for(vehicle, faults, goal[:2], horizon=20.0).with_changes(
+        current=(0.03, -0.02, 0.0))
+    perturbation = UncertaintyModel(damping_std=0.2, thrust_std=0.2, added_mass_std=0.2,
+                                    current_std=0.05).sample(3, seed=11)
+    if kind == 'reallocation':
+        spec = ReallocationFeedback(vehicle, faults, goal, DEPTH).spec()
+    else:
+        states, commands = plan_of(vehicle, faults, goal, horizon=15.0)
+        spec = TrackingFeedback(vehicle, faults, states, commands, 0.1, goal, DEPTH).spec()
+    noise = np.random.default_rng(12).normal(0.0, 0.03, (3, setup.steps, 5))
+    batched = batched_feedback_rollout(setup, spec, noise, perturbation, record=True)
+    law = spec.controller(vehicle, faults)
+    assert_same(batched, [feedback_reference_rollout(setup, law, noise[s], perturbation.row(s))
+                          for s in range(3)])
+    # The mismatch does act: the nominal runs end elsewhere.
+    nominal = batched_feedback_rollout(setup, spec, noise)
+    assert np.abs(nominal.final_state - batched.final_state).max() > 1e-4
+
+
 def test_a_single_plan_is_flown_by_every_run(vehicle) -> None:
     faults = FAULT_CASES['surge_port dead']
     states, commands = plan_of(vehicle, faults, (2.0, 0.0, DEPTH), horizon=10.0)
@@ -165,6 +189,8 @@ def test_allocation_modes_and_exact_wrench_where_the_vehicle_is_fully_actuated(v
     np.testing.assert_allclose(sway.direction, [1.0, 0.0], atol=1e-12)
     stuck = PlanarAllocation(vehicle, FAULT_CASES['surge_port stuck'], 1e-3)
     np.testing.assert_allclose(stuck.stuck_wrench[0], 90.0 * 0.3 ** 2, rtol=1e-12)
+    assert dead.holds_position and sway.holds_position and stuck.holds_position
+    assert not PlanarAllocation(vehicle, FAULT_CASES['sway stuck'], 1e-3).holds_position
     nothing = PlanarAllocation(vehicle, FaultState.with_dead(5, [SURGE_PORT, SURGE_STARBOARD,
                                                                  SWAY]), 1e-3)
     assert nothing.mode == feedback.MODE_NONE
