@@ -44,6 +44,11 @@ Lifecycle, as recovery_node.py documented it before the executive took it over:
   fresh plan (with a hold), since the running plan's thrusters are no longer what it assumed.
 - A plan that arrives for a cancelled job is dropped; one that arrives after its start time
   starts at once (it is late, the log says by how much).
+- From the fault on, a Kalman filter (core/disturbance.py) estimates the water current from
+  the odometry against the planning model under the commands the executive gave. Once its
+  standard deviation is below CURRENT_TRUST_STD on both axes, every new plan and replan is
+  computed in that current (start prediction, plan, feedback strategies and the centre of
+  the robustness runs' current draws); the status says what it is.
 """
 
 import dataclasses
@@ -54,6 +59,7 @@ from typing import Any, Callable
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core import portfolio
+from auv_fault_recovery.core.disturbance import CurrentEstimator
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
     RecoveryPlan
@@ -63,10 +69,14 @@ from auv_fault_recovery.core.recovery_parameters import default_values
 from auv_fault_recovery.core.rollout import batched_rollout, hold_commands, RolloutSetup, \
     simulate_step
 from auv_fault_recovery.core.search import SearchProgress, SearchSettings
+from auv_fault_recovery.core.uncertainty import UncertaintyModel
 from auv_fault_recovery.core.vehicle import VehicleConfig
 import numpy as np
 
 MODES = ('idle', 'waiting', 'planning', 'executing', 'done', 'failed')
+# The estimate is used once its std is below this on both axes: the robustness runs' current
+# draws (uncertainty_current_std, 0.03 m/s) cover what is left; before that, 0 (its prior).
+CURRENT_TRUST_STD = 0.02
 
 Planner = Callable[..., RecoveryPlan]
 """plan(setup, settings, cancel=, progress=, initial=) -> plan; planner.plan_recovery's form."""
@@ -86,6 +96,7 @@ class ExecutiveSettings:
     min_replan_horizon_s: float
     warm_start: bool
     strategy: str
+    uncertainty: UncertaintyModel = UncertaintyModel()
 
     @classmethod
     def from_values(cls, values: dict | None = None) -> 'ExecutiveSettings':
@@ -108,7 +119,12 @@ class ExecutiveSettings:
                    replan_deviation_m=v['replan_deviation_m'],
                    replan_end_error_m=v['replan_end_error_m'],
                    min_replan_horizon_s=v['min_replan_horizon_s'],
-                   warm_start=bool(v['warm_start']), strategy=v['strategy'])
+                   warm_start=bool(v['warm_start']), strategy=v['strategy'],
+                   uncertainty=UncertaintyModel(
+                       damping_std=v['uncertainty_damping_std'],
+                       thrust_std=v['uncertainty_thrust_std'],
+                       added_mass_std=v['uncertainty_added_mass_std'],
+                       current_std=v['uncertainty_current_std']))
 
     @property
     def dt(self) -> float:
@@ -171,9 +187,11 @@ def predict_flight(plan: RecoveryPlan, setup: RolloutSetup, state: np.ndarray,
         return predict_under_plan(setup, plan.theta, state, plan_time, duration)
     law = plan.feedback.controller(setup.vehicle, setup.faults)
     state = np.array(state, dtype=float)
+    current = np.array(setup.current)
     for k in range(max(0, int(round(duration / setup.dt)))):
         command = law.command(plan_time + k * setup.dt, state)
-        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
+        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt,
+                              current_ned=current)
     return state
 
 
@@ -215,7 +233,8 @@ def choose_strategy(plan: RecoveryPlan, settings: ExecutiveSettings) -> Recovery
     chosen = settings.planner
     outcome = portfolio.score_portfolio(plan, chosen.noise_runs, chosen.noise_std,
                                         chosen.noise_seed, chosen.alpha,
-                                        chosen.covariance_metric, chosen.near_m, kinds)
+                                        chosen.covariance_metric, chosen.near_m, kinds,
+                                        settings.uncertainty)
     return portfolio.fly_selection(plan, outcome)
 
 
@@ -263,6 +282,8 @@ class RecoveryExecutive:
         self._progress: dict = {}
         self._requests: list = []
         self._outbox: list = []
+        self._estimator: CurrentEstimator | None = None
+        self._last_command: np.ndarray | None = None
 
     # Outputs for the caller -------------------------------------------------------------
     def take_requests(self) -> list:
@@ -308,6 +329,8 @@ class RecoveryExecutive:
         """Take a measured state (rotor entries unknown: zero) at node time `now`."""
         first = self._odometry is None
         self._odometry = (now, np.array(state, dtype=float))
+        if self._estimator is not None and self._last_command is not None:
+            self._estimator.update(now, self._odometry[1], self._last_command)
         if first and self.mode == 'waiting':
             self._start_planning(now)
 
@@ -328,8 +351,13 @@ class RecoveryExecutive:
         self._log('warn', f'fault set changed: {kinds or "all healthy"}')
         if faults.is_healthy:
             self._cancel_job()
+            self._estimator = None
             self._set_mode('idle', 'all thrusters healthy')
             return
+        if self._estimator is None:
+            self._estimator = CurrentEstimator(self.vehicle, faults)
+        else:
+            self._estimator.set_faults(faults)
         if same_failed_thrusters(old, faults) and self.mode in ('planning', 'executing'):
             # A refinement of what is already known: no new hold. The running plan (or the
             # first plan, once it is ready) is checked against the new estimate in tick().
@@ -388,6 +416,11 @@ class RecoveryExecutive:
             self._active, self._pending = self._pending, None
             self._replans += 1
             self._outbox.append(('plan', self._active))
+        command = self._command(now)
+        self._last_command = command
+        return command
+
+    def _command(self, now: float) -> np.ndarray | None:
         if self.mode == 'idle':
             return None
         command = np.zeros(self._n)
@@ -422,13 +455,23 @@ class RecoveryExecutive:
                    'plan_start_s': self._first_start_s, 'replans': self._replans,
                    'replanning': self.busy(), 'last_replan_reason': self._last_replan_reason,
                    **self._progress, 'time_s': now,
-                   'distance_to_goal_m': self.distance_to_goal()}
+                   'distance_to_goal_m': self.distance_to_goal(),
+                   'current_estimate_ned': self.current_estimate().tolist()}
+        if self._estimator is not None:
+            payload['current_std_ned'] = self._estimator.std.tolist()
         if self._active is not None:
             payload['selected_rank'] = self._active.plan.selected_rank
             payload['plan_time_s'] = now - self._first_start_s
             payload['strategy'] = self._active.plan.strategy
             payload['strategy_label'] = self._active.plan.strategy_label
         return payload
+
+    def current_estimate(self) -> np.ndarray:
+        """Return the current the plans assume, NED m/s: the trusted estimate, else 0."""
+        estimator = self._estimator
+        if estimator is None or np.any(estimator.std[:2] > CURRENT_TRUST_STD):
+            return np.zeros(3)
+        return estimator.current_ned
 
     # Planning ---------------------------------------------------------------------------
     def _log(self, level: str, text: str) -> None:
@@ -493,11 +536,12 @@ class RecoveryExecutive:
         self._first_start_s = start_s
         self._replans = 0
         self._mission_end_s = math.nan
-        setup_args = self._setup_args()
+        setup_args = {**self._setup_args(), 'current': tuple(self.current_estimate())}
         vehicle, library, warm = self.vehicle, self._library, self.settings.warm_start
 
         def prepare() -> tuple:
-            start = predict_hold(vehicle, faults, state, start_s - stamp, setup_args['dt'])
+            start = predict_hold(vehicle, faults, state, start_s - stamp, setup_args['dt'],
+                                 setup_args['current'])
             # The plan holds the depth measured at the fault, as the depth hold does.
             start[2] = state[2]
             setup = RolloutSetup(vehicle, faults, tuple(start), tuple(goal[:2]), **setup_args)
@@ -519,18 +563,21 @@ class RecoveryExecutive:
         switch_s = plan_start + math.ceil((now + self.lead_s() - plan_start) / dt - 1e-9) * dt
         goal, mission_end, faults = self._goal, self._mission_end_s, self._faults
         setup_args, warm = self._setup_args(), self.settings.warm_start
+        current = tuple(self.current_estimate())
         min_horizon = self.settings.min_replan_horizon_s
 
         def prepare() -> tuple:
             old = plan.setup
             measured = np.array(state)
             measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
-            flown = old
-            if faults != old.faults:      # the running plan, flown on the new estimate
+            # The running plan as it will fly: in the current as now estimated, and on the
+            # refined fault estimate where that is all that changed.
+            flown = old.with_changes(current=current)
+            if faults != old.faults:
                 try:
-                    flown = old.with_changes(faults=faults, driven=old.driven)
+                    flown = flown.with_changes(faults=faults, driven=old.driven)
                 except ValueError:
-                    flown = old           # a driven thruster is no longer controllable
+                    pass                  # a driven thruster is no longer controllable
             start = predict_flight(plan, flown, measured, stamp - plan_start,
                                    switch_s - stamp)
             start[2] = old.start[2]
@@ -539,7 +586,7 @@ class RecoveryExecutive:
             # The new plan continues the running plan's policy time on its basis, so the
             # running plan, shifted, is exactly one of the starting candidates.
             shift = switch_s - plan_start
-            changes = {**setup_args, 'horizon': horizon}
+            changes = {**setup_args, 'horizon': horizon, 'current': current}
             if faults != old.faults:
                 changes['faults'] = faults
             setup = continued_setup(old, shift, start=tuple(start), target=tuple(goal[:2]),
@@ -619,13 +666,15 @@ class RecoveryExecutive:
 
 
 def predict_hold(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
-                 duration_s: float, dt: float) -> np.ndarray:
+                 duration_s: float, dt: float, current_ned=(0.0, 0.0, 0.0)) -> np.ndarray:
     """Return the state after `duration_s` of the safe hold, by the planning model."""
     z_ref = float(state[2])
     state = np.array(state, dtype=float)
+    current = np.array(current_ned, dtype=float)
     for _ in range(max(0, int(round(duration_s / dt)))):
         state = simulate_step(vehicle, faults, state,
-                              hold_commands(vehicle, faults, state, z_ref), dt)
+                              hold_commands(vehicle, faults, state, z_ref), dt,
+                              current_ned=current)
     return state
 
 

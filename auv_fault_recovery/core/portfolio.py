@@ -42,6 +42,7 @@ from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackS
 from auv_fault_recovery.core.planner import RecoveryPlan
 from auv_fault_recovery.core.robustness import RobustnessTable, score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, RolloutSetup
+from auv_fault_recovery.core.uncertainty import UncertaintyModel
 import numpy as np
 
 KINDS = ('open_loop', 'reallocation', 'tracking')
@@ -83,18 +84,23 @@ def selectable(noiseless_errors: np.ndarray, shares: np.ndarray, near: float) ->
 
 
 def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise_seed: int,
-                    alpha: float, metric: str, near: float,
-                    kinds: tuple = KINDS) -> PortfolioOutcome:
+                    alpha: float, metric: str, near: float, kinds: tuple = KINDS,
+                    uncertainty: UncertaintyModel | None = None) -> PortfolioOutcome:
     """
     Rate the DE plan's candidates and the feedback strategies on the same noisy runs.
 
     The open-loop candidates are plan.candidate_thetas (noiseless rank order); tracking is
-    built on each of them; re-allocation once.
+    built on each of them; re-allocation once. uncertainty: each noisy run also draws a model
+    (damping, thrust, added-mass factors and a current around the setup's), the same draws
+    for every candidate, so that the covariance measures robustness to what the onboard
+    model gets wrong, not only to command noise.
     """
     setup = plan.setup
     goal_z = setup.start[2]
     runs = noise_runs
     noise = command_noise(setup, runs, noise_std, noise_seed)
+    draws = None if uncertainty is None or uncertainty.is_nominal else \
+        uncertainty.sample(runs, noise_seed)
     thetas = plan.candidate_thetas
     count = len(thetas)
     labels, kind_of, ranks, specs = [], [], [], []
@@ -103,7 +109,8 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
     recorded = batched_rollout(setup, thetas, record=True)
     if 'open_loop' in kinds:
         noisy = batched_rollout(setup, np.repeat(thetas, runs, axis=0),
-                                np.tile(noise, (count, 1, 1)))
+                                np.tile(noise, (count, 1, 1)),
+                                perturbation=None if draws is None else draws.tile(count))
         for p in range(count):
             labels.append(f'policy {p + 1}')
             kind_of.append('open_loop')
@@ -117,7 +124,7 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
     if 'reallocation' in kinds:
         spec = FeedbackSpec('reallocation', (*setup.target, goal_z), goal_z)
         clean = batched_feedback_rollout(setup, spec, record=True)
-        noisy = batched_feedback_rollout(setup, spec, noise)
+        noisy = batched_feedback_rollout(setup, spec, noise, perturbation=draws)
         labels.append('reallocation')
         kind_of.append('reallocation')
         ranks.append(0)
@@ -136,7 +143,9 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
                                 reference_states=np.repeat(recorded.states, runs, axis=0),
                                 feedforward=np.repeat(recorded.commands, runs, axis=0),
                                 dt=setup.dt)
-        noisy = batched_feedback_rollout(setup, repeated, np.tile(noise, (count, 1, 1)))
+        noisy = batched_feedback_rollout(
+            setup, repeated, np.tile(noise, (count, 1, 1)),
+            perturbation=None if draws is None else draws.tile(count))
         for p in range(count):
             labels.append(f'tracking {p + 1}')
             kind_of.append('tracking')

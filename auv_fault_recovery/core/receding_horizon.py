@@ -53,7 +53,8 @@ def predict_under_plan(setup: RolloutSetup, theta: np.ndarray, state: np.ndarray
     steps = max(0, int(round(duration / setup.dt)))
     for k in range(steps):
         command = plan_commands(setup, theta, plan_time + k * setup.dt, state, z_ref)
-        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt)
+        state = simulate_step(setup.vehicle, setup.faults, state, command, setup.dt,
+                              current_ned=np.array(setup.current))
     return state
 
 

@@ -93,6 +93,16 @@ PARAMETERS: dict[str, tuple] = {
                  'each policy), or one forced for tuning and comparison: paper (the '
                  'covariance-selected open-loop policy), top1 (the noiselessly best policy), '
                  'reallocation, tracking.', None, False),
+    'uncertainty_damping_std': (0.1, 'Std of the damping factor (around 1) each robustness run '
+                                'of the portfolio draws (core/uncertainty.py: 0.8 at 2 sigma).',
+                                (0.0, 1.0), False),
+    'uncertainty_thrust_std': (0.1, 'Std of the thrust factor (around 1) each robustness run '
+                               'of the portfolio draws.', (0.0, 1.0), False),
+    'uncertainty_added_mass_std': (0.1, 'Std of the added-mass factor (around 1) each '
+                                   'robustness run of the portfolio draws.', (0.0, 1.0), False),
+    'uncertainty_current_std': (0.03, 'Std of the current, m/s per horizontal axis, each '
+                                'robustness run of the portfolio draws around the estimate '
+                                '(0.05 m/s at 1.7 sigma).', (0.0, 2.0), False),
     'status_rate_hz': (5.0, 'Highest rate of recovery/status progress messages.', (0.1, 100.0),
                        False),
 }
