@@ -19,17 +19,18 @@ Cases: bench_recovery's default scenario (surge_port dead, from rest at the orig
 (3, 0) m) on its 5 seeds, and the usable faults partial 0.5, inverted and stuck 0.3 on
 surge_port and on surge_starboard (seed 0; --full: seeds 0..4), same start and goal.
 
-Each case is planned three ways, in the order the planner will run them (until
-planner.plan_recovery has the calls, this script composes them itself; DE and DE+LM share one
-search, so their search times are the same run's):
+Each case is planned in up to four ways (DE and DE+LM share one search, so their search times
+are the same run's; the composed modes follow the planner's order):
   DE        today: island DE (search.differential_evolution on evaluation.rollout_costs), the
             top n distinct candidates (planner.distinct_candidates), 30 noisy runs each and the
             covariance selection, as planner.plan_recovery;
   DE+LM     the same with the candidates refined (core.refine) before the noisy runs;
   seed+DE+LM  the feedback seed (core.seeding.reallocation_seed) in DE's initial population
-            and among the candidates refined.
+            and among the candidates refined (not by default: 'planner' is that, except that
+            plan_recovery refines only DE's candidates, the seed being in DE's population);
+  planner   planner.plan_recovery itself with its defaults (seed, DE, refinement).
 Prints the per-case table, the compute times, and `BENCH plan_noiseless_final_error_m_p50` /
-`_p95` (seed+DE+LM over every case) as the last lines.
+`_p95` (the last mode, by default 'planner', over every case) as the last lines.
 """
 
 import argparse
@@ -38,7 +39,7 @@ import time
 from auv_fault_recovery.core.evaluation import rollout_costs
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import check_feasible, distinct_candidates, \
-    PlannerSettings
+    plan_recovery, PlannerSettings
 from auv_fault_recovery.core.refine import refine_candidates, RefinementSettings
 from auv_fault_recovery.core.robustness import score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, initial_state, \
@@ -49,7 +50,8 @@ from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 
 SURGE_PORT, SURGE_STARBOARD = 0, 1
-MODES = ('DE', 'DE+LM', 'seed+DE+LM')
+MODES = ('DE', 'DE+LM', 'seed+DE+LM', 'planner')
+DEFAULT_MODES = ('DE', 'DE+LM', 'planner')
 
 
 def feedback_controller(setup: RolloutSetup, kind: str):
@@ -152,7 +154,7 @@ def main() -> None:
     parser.add_argument('--seed-controller', choices=('nominal', 'feedback'),
                         default='feedback', help='feedback law of the seed: '
                         'nominal_control re-allocation or core.feedback.ReallocationFeedback')
-    parser.add_argument('--modes', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--modes', nargs='+', choices=MODES, default=list(DEFAULT_MODES))
     parser.add_argument('--cases', nargs='+', default=None, metavar='TEXT',
                         help='only the cases whose name contains one of these')
     options = parser.parse_args()
@@ -180,6 +182,23 @@ def main() -> None:
         for mode in options.modes:
             seed_s = 0.0
             seeds = None
+            if mode == 'planner':
+                plan = plan_recovery(setup, settings)
+                row = {'selected_error': plan.predicted_final_error,
+                       'best_error': float(np.linalg.norm(
+                           plan.candidate_paths[0, -1] - np.array(setup.target))),
+                       'best_cost': min(c.cost for c in plan.table.candidates),
+                       'candidates': len(plan.candidate_thetas),
+                       'generations': plan.generations, 'iterations': 0,
+                       'search_s': plan.timings['search_s'], 'refine_s': 0.0,
+                       'total_s': plan.timings['total_s'], 'seed_s': 0.0}
+                results[mode].append(row)
+                print(f'{name:30s} {seed:4d} {mode:>10s} {row["selected_error"]:10.4f} '
+                      f'{row["best_error"]:8.4f} {row["best_cost"]:7.2f} '
+                      f'{row["candidates"]:2d} {row["generations"]:4d}   - '
+                      f'{row["search_s"]:8.3f}        - {row["total_s"]:7.3f}      -',
+                      flush=True)
+                continue
             if mode == 'seed+DE+LM':
                 seeded = time.perf_counter()
                 seeds = reallocation_seed(
