@@ -172,6 +172,11 @@ class Loop:
         with self.condition:
             return self.condition.wait_for(predicate, timeout)
 
+    def wait_for_sim(self, sim_s: float) -> bool:
+        """Wait until the sim time reaches sim_s (allowing the sim 20x slower than the wall)."""
+        return self.wait_for(lambda: self.sim_s >= sim_s,
+                             STAGE_TIMEOUT_S + 20.0 * max(sim_s - self.sim_s, 0.0))
+
     def set_mock(self, **values) -> bool:
         """Set the mock's parameters one by one, in order, as successive `ros2 param set`."""
         from rclpy.parameter import Parameter
@@ -224,11 +229,11 @@ def soak(loop: Loop, minutes: int) -> tuple[int, int, float]:
     start_s = loop.sim_s
     for minute in range(minutes):
         minute_start = start_s + minute * MINUTE_S
-        loop.wait_for(lambda: loop.sim_s >= minute_start, MINUTE_S)
+        loop.wait_for_sim(minute_start)
         loop.send_goal_ahead()
         thruster = SURGE_THRUSTERS[minute % len(SURGE_THRUSTERS)]
         dead = FaultState.with_dead(5, [thruster])
-        loop.wait_for(lambda: loop.sim_s >= minute_start + NOMINAL_S, MINUTE_S)
+        loop.wait_for_sim(minute_start + NOMINAL_S)
         n_faults, n_states = len(loop.faults), len(loop.states)
         t0, wall0 = loop.sim_s, time.monotonic()
         if not loop.set_mock(fault_thruster=thruster, fault_type='dead'):
@@ -247,7 +252,7 @@ def soak(loop: Loop, minutes: int) -> tuple[int, int, float]:
         print(f'minute {minute + 1}: thruster {thruster} dead at sim {t0:.1f} s: isolated '
               f'{isolated}, executing {executed} after {t1 - t0:.1f} s sim ({wall1 - wall0:.1f} s '
               f'wall), cleared {cleared}, idle {idle}; nodes {loop.alive()}', flush=True)
-    loop.wait_for(lambda: loop.sim_s >= start_s + minutes * MINUTE_S, MINUTE_S)
+    loop.wait_for_sim(start_s + minutes * MINUTE_S)
     return recovered, injected, start_s
 
 
