@@ -19,7 +19,8 @@ import threading
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import distinct_candidates, plan_recovery, \
     PlannerSettings, RecoveryInfeasible
-from auv_fault_recovery.core.rollout import reference_rollout, RolloutSetup
+from auv_fault_recovery.core.rollout import batched_rollout, reference_rollout, \
+    RolloutSetup
 from auv_fault_recovery.core.search import SearchSettings
 import numpy as np
 import pytest
@@ -41,26 +42,41 @@ def test_default_scenario_plan_reaches_the_target(default_plan, surge_failure) -
     assert np.allclose(reference.commands, default_plan.setpoints, atol=1e-12)
 
 
-def test_candidates_are_distinct_and_ranked_by_noiseless_cost(default_plan) -> None:
-    paths = default_plan.candidate_paths
-    assert len(paths) == 5
+def test_candidates_are_distinct_and_ranked_by_noiseless_cost(default_plan,
+                                                             surge_failure) -> None:
+    # The paths and costs are those of the candidates' own parameters, re-simulated here; the
+    # table is in the order of those costs.
+    rerun = batched_rollout(surge_failure, default_plan.candidate_thetas, record=True)
+    np.testing.assert_allclose(default_plan.candidate_paths, rerun.states[:, :, :2],
+                               atol=1e-9)
+    np.testing.assert_allclose([row.cost for row in default_plan.table.candidates],
+                               rerun.cost, rtol=1e-9)
+    assert np.all(np.diff(rerun.cost) >= 0.0)
+    paths = rerun.states[:, :, :2]
     for a in range(len(paths)):
         for b in range(a):
             separation = np.max(np.linalg.norm(paths[a] - paths[b], axis=1))
             assert separation >= PlannerSettings().min_separation_m
-    costs = [row.cost for row in default_plan.table.candidates]
-    assert costs == sorted(costs)
-    assert [row.rank for row in default_plan.table.candidates] == [1, 2, 3, 4, 5]
 
 
-def test_plan_tables_are_complete(default_plan) -> None:
+def test_plan_tables_are_complete(default_plan, surge_failure) -> None:
     summary = default_plan.summary()
-    assert summary['selected_rank'] == default_plan.selected_rank
+    # The summary's theta is the selected candidate's, its rows the table's.
+    selected = summary['selected_rank'] - 1
+    np.testing.assert_array_equal(summary['theta'], default_plan.candidate_thetas[selected])
+    assert [row['rank'] for row in summary['candidates']] == \
+        list(range(1, len(default_plan.candidate_thetas) + 1))
     assert [row['alpha'] for row in summary['alpha_sweep']] == [0.0, 0.25, 0.5, 0.75, 1.0]
     assert set(summary['timings']) == {'search_s', 'noisy_s', 'selection_s', 'total_s'}
-    for row in summary['candidates']:
-        assert 0.0 <= row['share_within_tolerance'] <= row['share_within_near'] <= 1.0
-    assert default_plan.table.candidates[0].final_positions.shape == (30, 2)
+    # The shares are those of each candidate's own 30 final positions.
+    target = np.array(surge_failure.target)
+    for row, candidate in zip(summary['candidates'], default_plan.table.candidates):
+        assert candidate.final_positions.shape == (30, 2)
+        errors = np.linalg.norm(candidate.final_positions - target, axis=1)
+        assert row['share_within_tolerance'] == pytest.approx(
+            np.mean(errors <= surge_failure.tolerance))
+        assert row['share_within_near'] == pytest.approx(
+            np.mean(errors <= PlannerSettings().near_m))
 
 
 def test_setpoints_follow_the_policy_on_the_driven_thrusters(default_plan,
@@ -137,8 +153,11 @@ def test_deadline_returns_a_complete_plan(surge_failure) -> None:
     assert plan.setpoints.shape == (surge_failure.steps, 5)
     assert np.all(np.isfinite(plan.setpoints))
     assert 1 <= len(plan.table.candidates) <= 5
-    assert plan.table.selected in range(len(plan.table.candidates))
-    assert [a for a, _ in plan.table.alpha_sweep] == [0.0, 0.25, 0.5, 0.75, 1.0]
+    # What it flies is its selected candidate, as the model predicts it.
+    np.testing.assert_array_equal(plan.theta, plan.candidate_thetas[plan.table.selected])
+    np.testing.assert_allclose(plan.predicted_states,
+                               batched_rollout(surge_failure, plan.theta[None],
+                                               record=True).states[0], atol=1e-9)
 
 
 @pytest.mark.parametrize('dead', [[0, 1, 4], [1, 4]])

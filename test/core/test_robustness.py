@@ -14,8 +14,8 @@
 
 """Covariance analysis and robust selection (paper eqs. 3-6), independent of the vehicle."""
 
-from auv_fault_recovery.core.robustness import ALPHA_SWEEP, covariance_metric, \
-    min_max_normalise, score_candidates, select
+from auv_fault_recovery.core.robustness import covariance_metric, min_max_normalise, \
+    score_candidates, select
 import numpy as np
 import pytest
 
@@ -125,7 +125,8 @@ def test_score_is_eq6_on_min_max_normalised_terms() -> None:
     scores = 0.3 * r_hat + 0.7 * c_hat
     assert np.allclose([c.score for c in table.candidates], scores)
     assert table.selected == int(np.argmin(scores))
-    assert [a for a, _ in table.alpha_sweep] == list(ALPHA_SWEEP)
+    # The sweep of the paper's Table I.
+    assert [a for a, _ in table.alpha_sweep] == [0.0, 0.25, 0.5, 0.75, 1.0]
     for alpha, rank in table.alpha_sweep:
         assert rank == int(np.argmin(alpha * r_hat + (1 - alpha) * c_hat)) + 1
 
