@@ -42,8 +42,8 @@ def test_default_scenario_plan_reaches_the_target(default_plan, surge_failure) -
     assert np.allclose(reference.commands, default_plan.setpoints, atol=1e-12)
 
 
-def test_candidates_are_distinct_and_ranked_by_noiseless_cost(default_plan,
-                                                             surge_failure) -> None:
+def test_candidates_are_distinct_and_ranked_by_noiseless_cost(
+        default_plan, surge_failure) -> None:
     # The paths and costs are those of the candidates' own parameters, re-simulated here; the
     # table is in the order of those costs.
     rerun = batched_rollout(surge_failure, default_plan.candidate_thetas, record=True)
