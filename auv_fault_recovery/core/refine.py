@@ -271,7 +271,8 @@ def refine_candidates(setup: RolloutSetup, thetas: np.ndarray, deadline_s: float
     evaluations += count
     initial_costs = np.where(np.isnan(initial.cost), np.inf, initial.cost)
     objectives = _objective(setup, initial.cost, initial.final_state, weight_p)
-    histories = [[(objectives[c], initial.states[c, :, :2], start_thetas[c])]
+    # Paths are copied: a view would keep each iteration's whole recorded batch alive.
+    histories = [[(objectives[c], initial.states[c, :, :2].copy(), start_thetas[c])]
                  for c in range(count)]
     pending = np.zeros(count, dtype=bool)     # accepted but not yet recorded
     # Inputs that are not distinct to begin with (copies) are dropped before any work.
@@ -304,7 +305,8 @@ def refine_candidates(setup: RolloutSetup, thetas: np.ndarray, deadline_s: float
         states = recorded.states.reshape(len(indices), dimension + 1, *recorded.states.shape[1:])
         for position, index in enumerate(indices):
             if pending[index]:
-                histories[index].append((objectives[index], states[position, 0, :, :2],
+                histories[index].append((objectives[index],
+                                         states[position, 0, :, :2].copy(),
                                          current[index].copy()))
                 pending[index] = False
         errors = _residual_data(setup, recorded.states).reshape(
@@ -361,7 +363,7 @@ def refine_candidates(setup: RolloutSetup, thetas: np.ndarray, deadline_s: float
         final = batched_rollout(setup, current[indices], record=True)
         evaluations += len(indices)
         for position, index in enumerate(indices):
-            histories[index].append((objectives[index], final.states[position, :, :2],
+            histories[index].append((objectives[index], final.states[position, :, :2].copy(),
                                      current[index].copy()))
     chosen = _keep_distinct([[(o, p) for o, p, _ in histories[c]] if c in kept_inputs else
                              [(math.inf, histories[c][0][1])] for c in range(count)],
