@@ -466,7 +466,10 @@ def run(setup: RolloutSetup, spec: 'feedback.FeedbackSpec', n_runs: int,
         noise: np.ndarray | None, perturbation, record: bool) -> RolloutResult:
     """Run the kernel for S runs of one strategy; see feedback.batched_feedback_rollout."""
     n = setup.vehicle.thruster_count
-    law = spec.controller(setup.vehicle, setup.faults, 0)
+    # The allocation and gains are the same for both kinds: the re-allocation law's are built
+    # without the tracking law's per-plan work.
+    law = feedback.ReallocationFeedback(setup.vehicle, setup.faults, spec.goal_xyz, spec.z_ref,
+                                        spec.gains)
     constants = _law_constants(law)
     reference, feed, hold_x, hold_y = _plan_rows(law, spec, n_runs)
     if noise is None:
