@@ -301,10 +301,22 @@ def test_fuzzed_recovery_node_still_plans(start, probe) -> None:
     goal = probe.node.create_publisher(message_type('point'), process.topic('goal'),
                                        qos('latched'))
     state = initial_state(VEHICLE, position=(0.0, 0.0, 5.0))
-    timer = probe.node.create_timer(0.05, lambda: odometry.publish(
-        conversions.state_to_odometry(state, probe.node.get_clock().now().to_msg())))
+    published = [0]
+
+    def publish_odometry() -> None:
+        odometry.publish(conversions.state_to_odometry(
+            state, probe.node.get_clock().now().to_msg()))
+        with probe.condition:
+            published[0] += 1
+    timer = probe.node.create_timer(0.05, publish_odometry)
     from builtin_interfaces.msg import Time
     goal.publish(conversions.goal_to_msg((3.0, 1.0, 5.0), Time()))
+    # Valid input: the valid goal taken and a valid odometry stream first, so the plan does not
+    # start from the last fuzzed goal or state the node accepted (finite but absurd values, a
+    # goal 1e308 m away, pass goal_from_msg and odometry_to_pose_velocity; planning toward
+    # such a goal did not finish within WAIT_S in one run: see the issue notes).
+    assert probe.wait_for(lambda: 'goal (3.00, 1.00, 5.00) m NED' in process.log(), WAIT_S)
+    assert probe.wait_for(lambda: published[0] >= 20, WAIT_S)
     faults.publish(conversions.fault_state_to_msg(FaultState.with_dead(N, [1]), NAMES))
 
     def planned(msgs: list) -> bool:
