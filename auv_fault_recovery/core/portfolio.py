@@ -38,7 +38,8 @@ a feedback law would otherwise let it win.
 import dataclasses
 from dataclasses import dataclass
 
-from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackSpec
+from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackGains, \
+    FeedbackSpec
 from auv_fault_recovery.core.planner import RecoveryPlan
 from auv_fault_recovery.core.robustness import RobustnessTable, score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, RolloutSetup
@@ -68,9 +69,10 @@ class PortfolioOutcome:
 
 
 def tracking_spec(plan_states: np.ndarray, plan_setpoints: np.ndarray, setup: RolloutSetup,
-                  goal_z: float) -> FeedbackSpec:
+                  goal_z: float, gains: FeedbackGains | None = None) -> FeedbackSpec:
     """Return the tracking strategy of one plan (its predicted states and commands)."""
     return FeedbackSpec('tracking', (*setup.target, goal_z), setup.start[2],
+                        gains or FeedbackGains(),
                         reference_states=np.asarray(plan_states)[None],
                         feedforward=np.asarray(plan_setpoints)[None], dt=setup.dt)
 
@@ -85,7 +87,8 @@ def selectable(noiseless_errors: np.ndarray, shares: np.ndarray, near: float) ->
 
 def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise_seed: int,
                     alpha: float, metric: str, near: float, kinds: tuple = KINDS,
-                    uncertainty: UncertaintyModel | None = None) -> PortfolioOutcome:
+                    uncertainty: UncertaintyModel | None = None,
+                    gains: FeedbackGains | None = None) -> PortfolioOutcome:
     """
     Rate the DE plan's candidates and the feedback strategies on the same noisy runs.
 
@@ -93,8 +96,10 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
     built on each of them; re-allocation once. uncertainty: each noisy run also draws a model
     (damping, thrust, added-mass factors and a current around the setup's), the same draws
     for every candidate, so that the covariance measures robustness to what the onboard
-    model gets wrong, not only to command noise.
+    model gets wrong, not only to command noise. gains: of the feedback laws (their defaults
+    when None).
     """
+    gains = gains or FeedbackGains()
     setup = plan.setup
     goal_z = setup.start[2]
     runs = noise_runs
@@ -122,7 +127,7 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
         times.append(noisy.time_to_target.reshape(count, runs))
         costs.append(recorded.cost)
     if 'reallocation' in kinds:
-        spec = FeedbackSpec('reallocation', (*setup.target, goal_z), goal_z)
+        spec = FeedbackSpec('reallocation', (*setup.target, goal_z), goal_z, gains)
         clean = batched_feedback_rollout(setup, spec, record=True)
         noisy = batched_feedback_rollout(setup, spec, noise, perturbation=draws)
         labels.append('reallocation')
@@ -135,11 +140,11 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
         times.append(noisy.time_to_target[None])
         costs.append(clean.cost)
     if 'tracking' in kinds:
-        batch = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z,
+        batch = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z, gains,
                              reference_states=recorded.states, feedforward=recorded.commands,
                              dt=setup.dt)
         clean = batched_feedback_rollout(setup, batch, record=True)
-        repeated = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z,
+        repeated = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z, gains,
                                 reference_states=np.repeat(recorded.states, runs, axis=0),
                                 feedforward=np.repeat(recorded.commands, runs, axis=0),
                                 dt=setup.dt)
@@ -150,7 +155,8 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
             labels.append(f'tracking {p + 1}')
             kind_of.append('tracking')
             ranks.append(p + 1)
-            specs.append(tracking_spec(recorded.states[p], recorded.commands[p], setup, goal_z))
+            specs.append(tracking_spec(recorded.states[p], recorded.commands[p], setup, goal_z,
+                                       gains))
         states.append(clean.states)
         commands.append(clean.commands)
         finals.append(noisy.final_state[:, :2].reshape(count, runs, 2))

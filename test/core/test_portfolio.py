@@ -1,0 +1,124 @@
+# Copyright 2026 auv_fault_recovery contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The portfolio: every strategy on the same noisy runs, one table, the most robust flies."""
+
+from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackGains, \
+    FeedbackSpec
+from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
+from auv_fault_recovery.core.portfolio import fly_selection, score_portfolio, selectable, \
+    SHARE_MARGIN
+from auv_fault_recovery.core.rollout import batched_rollout, command_noise, initial_state, \
+    RolloutSetup
+from auv_fault_recovery.core.search import SearchSettings
+from auv_fault_recovery.core.uncertainty import UncertaintyModel
+from auv_fault_recovery.core.vehicle import load_default_vehicle
+import numpy as np
+import pytest
+
+VEHICLE = load_default_vehicle()
+RUNS, SIGMA, SEED = 6, 0.05, 3
+
+
+@pytest.fixture(scope='module')
+def plan():
+    """Return a short plan: surge_port dead, from rest to (2, 0) m over 20 s."""
+    setup = RolloutSetup(VEHICLE, FaultState.with_dead(5, [0]),
+                         tuple(initial_state(VEHICLE, position=(0.0, 0.0, 5.0))), (2.0, 0.0),
+                         horizon=20.0)
+    return plan_recovery(setup, PlannerSettings(
+        search=SearchSettings(max_generations=60, seed=2), top_n=3, noise_runs=RUNS))
+
+
+def score(plan, **kwargs):
+    return score_portfolio(plan, RUNS, SIGMA, SEED, 0.5, 'product', 0.2, **kwargs)
+
+
+def test_every_strategy_is_flown_through_the_same_noise(plan) -> None:
+    outcome = score(plan)
+    count = len(plan.candidate_thetas)
+    assert outcome.labels == (*[f'policy {p + 1}' for p in range(count)], 'reallocation',
+                              *[f'tracking {p + 1}' for p in range(count)])
+    noise = command_noise(plan.setup, RUNS, SIGMA, SEED)
+    # Recompute one row of each kind from the noise alone and compare with the table.
+    last = count - 1
+    policy = batched_rollout(plan.setup,
+                             np.repeat(plan.candidate_thetas[last:], RUNS, axis=0), noise)
+    np.testing.assert_allclose(outcome.table.candidates[last].final_positions,
+                               policy.final_state[:, :2])
+    spec = FeedbackSpec('reallocation', (2.0, 0.0, 5.0), 5.0)
+    law = batched_feedback_rollout(plan.setup, spec, noise)
+    np.testing.assert_allclose(outcome.table.candidates[count].final_positions,
+                               law.final_state[:, :2])
+    track = outcome.specs[count + 1]
+    tracked = batched_feedback_rollout(plan.setup, track, noise)
+    np.testing.assert_allclose(outcome.table.candidates[count + 1].final_positions,
+                               tracked.final_state[:, :2])
+
+
+def test_the_uncertainty_draws_are_common_to_every_strategy(plan) -> None:
+    model = UncertaintyModel(damping_std=0.2, current_std=0.05)
+    outcome = score(plan, uncertainty=model)
+    draws = model.sample(RUNS, SEED)
+    noise = command_noise(plan.setup, RUNS, SIGMA, SEED)
+    policy = batched_rollout(plan.setup, np.repeat(plan.candidate_thetas[:1], RUNS, axis=0),
+                             noise, perturbation=draws)
+    np.testing.assert_allclose(outcome.table.candidates[0].final_positions,
+                               policy.final_state[:, :2])
+    plain = score(plan)
+    assert not np.allclose(plain.table.candidates[0].final_positions,
+                           outcome.table.candidates[0].final_positions)
+
+
+def test_feedback_is_selected_where_it_is_more_robust(plan) -> None:
+    # From rest with a dead surge thruster under model uncertainty, the open-loop policies
+    # scatter by metres (uncertainty.py) and the laws correct it.
+    outcome = score(plan, uncertainty=UncertaintyModel())
+    selected = outcome.table.selected
+    assert outcome.kinds[selected] != 'open_loop'
+    shares = [row.share_within_near for row in outcome.table.candidates]
+    assert shares[selected] >= max(shares) - SHARE_MARGIN
+    flown = fly_selection(plan, outcome)
+    assert flown.strategy == outcome.kinds[selected]
+    assert flown.strategy_label == outcome.labels[selected]
+    np.testing.assert_array_equal(flown.predicted_states, outcome.predicted_states[selected])
+
+
+def test_an_open_loop_policy_is_selected_where_feedback_cannot_reach(plan) -> None:
+    # Feedback laws limited to 1 cm/s cannot get 2 m in 20 s: they are not eligible, and the
+    # paper's policies are.
+    crawl = FeedbackGains(max_speed=0.01)
+    outcome = score(plan, kinds=('open_loop', 'reallocation'), gains=crawl)
+    selected = outcome.table.selected
+    assert outcome.kinds[selected] == 'open_loop'
+    flown = fly_selection(plan, outcome)
+    assert flown.strategy == 'open_loop' and flown.feedback is None
+    np.testing.assert_array_equal(
+        flown.theta, plan.candidate_thetas[outcome.policy_ranks[selected] - 1])
+
+
+def test_selectable_keeps_the_reaching_and_the_nearly_best_noisy_share() -> None:
+    errors = np.array([0.1, 0.5, 0.05, 0.15])
+    shares = np.array([0.9, 1.0, 0.75, 0.82])
+    # The second does not reach noiselessly; of the rest the best share is 0.9.
+    assert selectable(errors, shares, 0.2).tolist() == [True, False, False, True]
+    # None reaches: all compete on their share.
+    assert selectable(np.full(3, 1.0), np.array([0.0, 0.2, 0.15]), 0.2).tolist() == \
+        [False, True, True]
+
+
+def test_unknown_kinds_are_rejected(plan) -> None:
+    with pytest.raises(ValueError, match='kinds'):
+        score(plan, kinds=())
