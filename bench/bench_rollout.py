@@ -22,10 +22,18 @@ Benchmark of the batched rollout kernel against the scalar reference (issue #3).
    candidates, best and median of several calls of rollout.batched_rollout (the public entry
    point, its Python set-up included); the scalar reference_rollout timed in the same run and
    scaled per candidate.
+3. The same at S = 800 with a model perturbation per run (uncertainty.UncertaintyModel's
+   defaults: damping, thrust and added-mass factors and a current, issue #10 item 2) and a
+   current in the setup: rollout_candidate_steps_per_s_perturbed (target >= 2e7).
 
 The last two lines are the BENCH figures for S = 800 (targets: >= 2e7 candidate-steps/s, >= 1000x).
+
+--uncertainty also measures the justification of UncertaintyModel's defaults (its docstring):
+where the issue's mismatch run (damping and thrust x 0.8, 0.05 m/s current) ends among 1000
+draws of the defaults, for the planner's plan of two scenarios (plans take a few seconds each).
 """
 
+import argparse
 import json
 import os
 
@@ -42,6 +50,8 @@ import time  # noqa: E402
 from auv_fault_recovery.core.faults import FaultState  # noqa: E402
 from auv_fault_recovery.core.rollout import batched_rollout, initial_state  # noqa: E402
 from auv_fault_recovery.core.rollout import reference_rollout, RolloutSetup  # noqa: E402
+from auv_fault_recovery.core.uncertainty import ModelPerturbation  # noqa: E402
+from auv_fault_recovery.core.uncertainty import UncertaintyModel  # noqa: E402
 from auv_fault_recovery.core.vehicle import load_default_vehicle  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -102,14 +112,43 @@ def jit_times() -> None:
     print(f'second call after either:    {1e3 * warm["second_call_s"]:.2f} ms (S = 2)')
 
 
-def time_batched(setup: RolloutSetup, thetas: np.ndarray, repeats: int) -> list:
+def time_batched(setup: RolloutSetup, thetas: np.ndarray, repeats: int,
+                 perturbation: ModelPerturbation | None = None) -> list:
     """Return the wall times of `repeats` batched_rollout calls."""
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        batched_rollout(setup, thetas)
+        batched_rollout(setup, thetas, perturbation=perturbation)
         times.append(time.perf_counter() - start)
     return times
+
+
+def uncertainty_check(runs: int = 1000) -> None:
+    """Print where the issue's mismatch run ends among draws of UncertaintyModel's defaults."""
+    from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
+    from auv_fault_recovery.core.search import SearchSettings
+    vehicle = load_default_vehicle()
+    mismatch = ModelPerturbation(np.array([0.8]), np.array([0.8]), np.array([1.0]),
+                                 np.array([[0.0, 0.05, 0.0]]))
+    draws = UncertaintyModel().sample(runs, seed=1)
+    for target in ((3.0, 0.0), (-2.0, 4.0)):
+        setup = RolloutSetup(vehicle, FaultState.with_dead(vehicle.thruster_count, [0]),
+                             tuple(initial_state(vehicle, position=(0.0, 0.0, 5.0))), target)
+        theta = plan_recovery(setup, PlannerSettings(search=SearchSettings(seed=0),
+                                                     threads=1)).theta
+        final = batched_rollout(setup, np.tile(theta, (runs, 1)),
+                                perturbation=draws).final_state[:, :2]
+        nominal = batched_rollout(setup, theta[None]).final_state[0, :2]
+        truth = batched_rollout(setup, theta[None], perturbation=mismatch).final_state[0, :2]
+        offset = truth - final.mean(axis=0)
+        distance = float(np.sqrt(offset @ np.linalg.solve(np.cov(final.T), offset)))
+        errors = np.linalg.norm(final - np.array(target), axis=1)
+        truth_error = float(np.linalg.norm(truth - np.array(target)))
+        print(f'uncertainty, surge_port dead, goal {target}: nominal plan ends '
+              f'{np.linalg.norm(nominal - np.array(target)):.3f} m off, the mismatch run '
+              f'{truth_error:.3f} m; {runs} draws: final std {final.std(axis=0).round(3)} m, '
+              f'mismatch at {distance:.2f} sigma (Mahalanobis), '
+              f'{np.mean(errors >= truth_error):.3f} of the draws end farther off')
 
 
 def time_reference(setup: RolloutSetup, thetas: np.ndarray) -> float:
@@ -122,6 +161,10 @@ def time_reference(setup: RolloutSetup, thetas: np.ndarray) -> float:
 
 def main() -> None:
     """Print the JIT times, then throughput and speed-up for each S; BENCH lines last."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--uncertainty', action='store_true',
+                        help="also measure UncertaintyModel's defaults against the mismatch")
+    options = parser.parse_args()
     jit_times()
     setup = default_setup()
     rng = np.random.default_rng(SEED)
@@ -145,6 +188,18 @@ def main() -> None:
         print(f'S = {candidates}: best {1e3 * best:.2f} ms, median {1e3 * median:.2f} ms '
               f'({len(times)} calls); {rate:.3g} candidate-steps/s (median '
               f'{candidates * setup.steps / median:.3g}); {speedup:.0f}x the reference')
+    candidates = max(CANDIDATES)
+    thetas = rng.uniform(bounds[:, 0], bounds[:, 1], (candidates, setup.parameter_count))
+    current_setup = setup.with_changes(current=(0.0, 0.05, 0.0))
+    perturbation = UncertaintyModel().sample(candidates, seed=SEED)
+    times = time_batched(current_setup, thetas, REPEATS[candidates], perturbation)
+    perturbed_rate = candidates * setup.steps / min(times)
+    print(f'S = {candidates}, perturbed (default UncertaintyModel, 0.05 m/s current): best '
+          f'{1e3 * min(times):.2f} ms, median {1e3 * statistics.median(times):.2f} ms; '
+          f'{perturbed_rate:.3g} candidate-steps/s')
+    if options.uncertainty:
+        uncertainty_check()
+    print(f'BENCH rollout_candidate_steps_per_s_perturbed {perturbed_rate:.4g}')
     # Per S, then the unsuffixed pair (the largest S) last, as the issue names them.
     for candidates in sorted(CANDIDATES):
         rate, speedup = results[candidates]

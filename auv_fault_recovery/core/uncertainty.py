@@ -150,10 +150,16 @@ class UncertaintyModel:
     Defaults: the issue's mismatch scenario (the mock vehicle at damping_scale = thrust_scale =
     0.8 with a 0.05 m/s current) must be a plausible draw, within about 2 sigma: damping_std
     = thrust_std = 0.1 puts 0.8 at 2 sigma, current_std = 0.03 m/s puts 0.05 m/s on one axis
-    at 1.7 sigma. Added mass: UWSim's
-    49 kg is an estimate of the same kind as its damping (config/girona500.yaml), with less
-    effect at these accelerations, so the same 0.1. The clip keeps every factor positive and a
-    run's model recognisably this vehicle's; 3 sigma of the defaults lies well inside.
+    at 1.7 sigma. Measured in final positions (surge_port dead, from rest at 5 m depth, the
+    planner's default plan to (3, 0) and to (-2, 4) m, 1000 draws of the defaults, no command
+    noise; `bench_rollout.py --uncertainty`): the mismatch run ends 3.06 and 3.25 m off, at a
+    Mahalanobis distance of 1.81 and 1.80 sigma from the draws' mean, and 23 % and 20 % of
+    the draws end farther off: a plausible draw, neither the centre nor the tail (the draws'
+    final-position std is 1.7 to 1.8 m per axis; with the plans of the planner before its
+    local refinement, ending 0.04 and 0.11 m off: 1.76 and 1.77 sigma). Added mass: UWSim's
+    49 kg is an estimate of the same kind as its damping (config/girona500.yaml) and no source
+    quotes its error: the same 0.1. The clip keeps every factor positive and a run's model
+    recognisably this vehicle's; 3 sigma of the defaults lies well inside.
     """
 
     damping_std: float = 0.1      # std of the damping factor around 1

@@ -18,8 +18,11 @@ import math
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.faults import FaultState
-from auv_fault_recovery.core.rollout import batched_rollout, command_noise, initial_state
-from auv_fault_recovery.core.rollout import reference_rollout, RolloutResult, RolloutSetup
+from auv_fault_recovery.core.rollout import batched_rollout, command_noise, horizontal_velocity
+from auv_fault_recovery.core.rollout import initial_state, reference_rollout, RolloutResult
+from auv_fault_recovery.core.rollout import RolloutSetup, simulate_step
+from auv_fault_recovery.core.uncertainty import ModelPerturbation, perturbed_vehicle
+from auv_fault_recovery.core.uncertainty import UncertaintyModel
 import numpy as np
 import pytest
 
@@ -164,6 +167,91 @@ def test_batched_equals_reference_with_every_horizontal_thruster_lost(vehicle) -
     noise = command_noise(setup, 3, 0.1, seed=9)
     assert_same_results(batched_rollout(setup, thetas, noise, record=True),
                         [reference_rollout(setup, thetas[s], noise[s]) for s in range(3)])
+
+
+# --- Currents and model perturbations ------------------------------------------------------
+
+# Wide enough that every term matters: factors 0.5 to 1.5, currents of 0.3 m/s.
+WIDE = UncertaintyModel(damping_std=0.3, thrust_std=0.3, added_mass_std=0.3, current_std=0.3)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2, 3])
+def test_batched_equals_reference_with_currents_and_perturbations(vehicle, seed: int) -> None:
+    rng = np.random.default_rng(50 + seed)
+    n = vehicle.thruster_count
+    faults = FaultState.with_dead(n, [0]) if seed == 0 else random_faults(rng, n)
+    start = initial_state(vehicle, position=rng.normal(size=3), euler=rng.uniform(-0.3, 0.3, 3),
+                          velocity=rng.uniform(-0.3, 0.3, 6),
+                          rotor_speeds=rng.uniform(-0.5, 0.5, n))
+    setup = RolloutSetup(vehicle, faults, tuple(start), tuple(rng.normal(size=2)), horizon=20.0,
+                         current=tuple(rng.uniform(-0.3, 0.3, 3)))
+    candidates = int(rng.integers(2, 7))
+    thetas = random_thetas(setup, candidates, rng)
+    noise = command_noise(setup, candidates, 0.1, seed=seed)
+    perturbation = WIDE.sample(candidates, seed)
+    setup = setup.with_changes(target=target_on_the_path(setup, thetas[0], 100, noise[0]),
+                               tolerance=0.05)
+    batched = batched_rollout(setup, thetas, noise, record=True, perturbation=perturbation)
+    references = [reference_rollout(setup, thetas[s], noise[s], perturbation.row(s))
+                  for s in range(candidates)]
+    assert_same_results(batched, references)
+    # The perturbation and the current change the runs (the test compares something).
+    plain = batched_rollout(setup, thetas, noise)
+    assert np.all(np.abs(plain.final_state[:, :2] - batched.final_state[:, :2]) > 1e-3)
+
+
+def test_a_perturbation_row_flies_the_perturbed_vehicle(vehicle) -> None:
+    # The truth model of a flight and a perturbation row mean the same thing.
+    faults = FaultState.with_dead(vehicle.thruster_count, [0])
+    setup = RolloutSetup(vehicle, faults, tuple(initial_state(vehicle, position=(0, 0, 5))),
+                         (3.0, 0.0), horizon=20.0, current=(0.02, -0.01, 0.0))
+    theta = random_thetas(setup, 1, np.random.default_rng(60))[0]
+    row = ModelPerturbation(np.array([0.8]), np.array([0.7]), np.array([1.3]),
+                            np.array([[0.0, 0.05, 0.0]]))
+    batched = batched_rollout(setup, theta[None], record=True, perturbation=row)
+    truth = perturbed_vehicle(vehicle, damping_scale=0.8, thrust_scale=0.7,
+                              added_mass_scale=1.3)
+    current = np.array([0.02, 0.04, 0.0])
+    state = np.array(setup.start)
+    for k in range(setup.steps):
+        command = batched.commands[0, k]
+        state = simulate_step(truth, faults, state, command, setup.dt, current_ned=current)
+        np.testing.assert_allclose(batched.states[0, k + 1], state, **TOLERANCE)
+    np.testing.assert_allclose(batched.final_state[0], state, **TOLERANCE)
+
+
+def test_the_setup_current_and_a_run_current_add_up(surge_failure) -> None:
+    thetas = random_thetas(surge_failure, 3, np.random.default_rng(61))
+    in_setup = batched_rollout(surge_failure.with_changes(current=(0.05, -0.1, 0.0)), thetas)
+    split = ModelPerturbation.nominal(3)
+    split = ModelPerturbation(split.damping_scale, split.thrust_scale, split.added_mass_scale,
+                              np.tile([0.1, -0.2, 0.0], (3, 1)))
+    both = batched_rollout(surge_failure.with_changes(current=(-0.05, 0.1, 0.0)), thetas,
+                           perturbation=split)
+    np.testing.assert_allclose(both.final_state, in_setup.final_state, **TOLERANCE)
+    np.testing.assert_allclose(both.cost, in_setup.cost, **TOLERANCE)
+
+
+def test_an_idle_vehicle_is_carried_by_the_water_under_quadratic_drag(surge_failure) -> None:
+    # At rest in a current c, only the (quadratic: the linear surge and sway terms are 0)
+    # drag of the relative velocity v_r = v - c acts: M v_r' = -d |v_r| v_r per axis, so
+    # v_r(t) = -c / (1 + d |c| t / M), M = m + added mass.
+    vehicle = surge_failure.vehicle
+    current = np.array([0.1, -0.15])
+    setup = surge_failure.with_changes(current=(*current, 0.0), horizon=120.0)
+    final = batched_rollout(setup, np.zeros((1, setup.parameter_count))).final_state[0]
+    mass = vehicle.mass + np.array(vehicle.added_mass[:2])
+    drag = np.array(vehicle.quadratic_damping[:2])
+    assert vehicle.linear_damping[:2] == (0.0, 0.0)
+    expected = -current / (1.0 + drag * np.abs(current) * setup.horizon / mass)
+    np.testing.assert_allclose(horizontal_velocity(final) - current, expected, rtol=0.05)
+
+
+def test_batched_rollout_rejects_a_perturbation_of_the_wrong_size(surge_failure) -> None:
+    with pytest.raises(ValueError, match='perturbation'):
+        batched_rollout(surge_failure, np.zeros((4, 16)), perturbation=WIDE.sample(3, 0))
+    with pytest.raises(ValueError, match='row'):
+        reference_rollout(surge_failure, np.zeros(16), perturbation=WIDE.sample(2, 0))
 
 
 def test_batched_rollout_rejects_bad_shapes(surge_failure) -> None:
@@ -328,6 +416,8 @@ def test_depth_hold_returns_to_the_start_depth(vehicle, faults: FaultState) -> N
     ({'tolerance': 0.0}, 'tolerance'),
     ({'basis_order': -1}, 'order'),
     ({'faults': FaultState.healthy(4)}, 'thrusters'),
+    ({'current': (0.1, 0.0)}, 'current'),
+    ({'current': (0.1, math.nan, 0.0)}, 'current'),
 ])
 def test_bad_rollout_setup_is_rejected(surge_failure, changes: dict, word: str) -> None:
     with pytest.raises(ValueError, match=word):
