@@ -96,17 +96,21 @@ def spin_node(make_node: Callable[[], 'Node'], args: list[str] | None = None,
             if before_spin is not None:
                 before_spin(node)
         except Exception:  # noqa: B902 - only when the stop shut the context down under it
-            if stop_requested() or not rclpy.ok():
-                return
-            raise
+            if not (stop_requested() or not rclpy.ok()):
+                raise
+            return
         if stop_requested():
             return
         try:
             rclpy.spin(node)
         except ExternalShutdownException:
             pass
-        except Exception:  # noqa: B902 - a callback that met the context shut down mid-way
-            if not stop_requested():
+        except Exception:  # noqa: B902 - the context shut down under the executor or a callback
+            # rclpy's handler shuts the context down at once; ours may run a little later, and
+            # an executor caught between its ok() check and its wait set raises RCLError
+            # ('the given context is not valid', seen in test_signals) instead of
+            # ExternalShutdownException.
+            if not (stop_requested() or not rclpy.ok()):
                 raise
     finally:
         try:
