@@ -1,10 +1,11 @@
 # The reduced matrix of `make bench` (bench/bench_scenarios.py without --full): every scenario
 # class of issue #10 (fault type x start x condition, 16 classes) with two thrusters, one goal
 # and one seed: 4 faults x 2 thrusters x 2 starts x 1 goal x 2 conditions = 32 scenarios (all
-# feasible: one failed horizontal thruster leaves the plane steerable), x 5 methods = 160
-# flights. The goal abeam needs the sway thruster and a turn, so both thrusters matter. Sized
-# for 15 minutes on a 2-core machine with 2 workers (measured wall time: bench_scenarios'
-# BENCH scenarios_wall_s).
+# feasible: one failed horizontal thruster leaves the plane steerable), x the flight's methods
+# (7 on 2026-12-16: 224 flights). The goal abeam needs the sway thruster and a turn, so both
+# thrusters matter. Meant for 15 minutes on this 2-core machine with 2 workers; not yet
+# measured on a quiet machine (bench_scenarios prints BENCH scenarios_wall_s): if it runs
+# longer, drop a condition-independent axis here, not a scenario class.
 description: "Reduced #10 matrix for make bench"
 flight: auv_fault_recovery.core.closed_loop:fly_method
 methods: all
