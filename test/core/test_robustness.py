@@ -161,3 +161,33 @@ def test_ineligible_candidates_are_never_selected_unless_all_are() -> None:
     nobody = score_candidates(finals, times, TARGET, 60.0, 0.02, alpha=0.0,
                               eligible=np.zeros(3, dtype=bool))
     assert nobody.selected == free.selected
+
+
+def test_the_default_covariance_metric_is_the_product_of_eq4() -> None:
+    q = np.array([[0.04, 0.01], [0.01, 0.09]])
+    assert covariance_metric(q) == pytest.approx(0.04 * 0.09)
+    assert covariance_metric(q.astype(np.float32)) == pytest.approx(0.04 * 0.09, rel=1e-6)
+
+
+def test_rows_carry_each_candidates_scalars_and_the_selected_row_is_the_selection() -> None:
+    # The table rows are what the plan message, the CSV and the demo print.
+    rng = np.random.default_rng(9)
+    finals = rng.normal(0.0, 1.0, size=(3, 30, 2)) * np.array([1.0, 0.2, 0.5])[:, None, None]
+    times = np.where(rng.random((3, 30)) < 0.5, rng.uniform(0.0, 60.0, (3, 30)), np.inf)
+    table = score_candidates(finals, times, TARGET, 60.0, 0.02, alpha=0.0,
+                             costs=np.array([1.0, 2.0, 3.0]))
+    assert table.selected_candidate is table.candidates[table.selected]
+    assert table.selected_candidate.rank == 2                     # the tightest spread
+    for p, candidate in enumerate(table.candidates):
+        row = candidate.as_row()
+        assert list(row) == ['rank', 'cost', 'reward', 'covariance_score', 'reward_normalised',
+                             'covariance_normalised', 'score', 'share_within_tolerance',
+                             'share_within_near', 'mean_final_error', 'mean_time_to_target']
+        errors = np.linalg.norm(finals[p], axis=1)
+        mean_time = np.where(np.isinf(times[p]), 60.0, times[p]).mean()
+        assert row['rank'] == p + 1 and row['cost'] == p + 1.0
+        assert row['mean_final_error'] == pytest.approx(errors.mean())
+        assert row['mean_time_to_target'] == pytest.approx(mean_time)
+        assert row['reward'] == pytest.approx(errors.mean() + mean_time)
+        assert row['score'] == candidate.score == candidate.covariance_normalised
+        assert all(isinstance(value, (int, float)) for value in row.values())
