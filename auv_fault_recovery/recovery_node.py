@@ -85,6 +85,7 @@ class RecoveryNode(Node):
         self._executive = RecoveryExecutive(
             self._vehicle, ExecutiveSettings.from_values(self._values),
             library_size=self._values['plan_library_size'])
+        self._executive.realtime = True       # an NMPC strategy solves off the executor
         self._last_status_wall = 0.0
         self._clock_samples: list = []              # (wall, node clock) pairs
 

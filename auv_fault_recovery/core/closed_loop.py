@@ -42,8 +42,9 @@ controller's pseudo-inverse allocation without the failed thrusters: the demo's 
 re-allocation baseline), and the executive with one strategy forced and no replan:
 'reallocation' (feedback.ReallocationFeedback), 'tracking' (the best DE plan tracked by
 feedback), 'top1' (the DE policy best in the noiseless model, open loop), 'paper' (the
-covariance-selected policy, open loop: the paper's method); and 'recovery' (the node's
-defaults: the portfolio's robustness selection, replanning).
+covariance-selected policy, open loop: the paper's method), 'mpc' (the NMPC peer, core/mpc.py,
+re-solving every 0.5 s from the odometry, deterministic: iteration-bounded solves); and
+'recovery' (the node's defaults: the portfolio's robustness selection, replanning).
 """
 
 from dataclasses import dataclass, replace
@@ -62,7 +63,7 @@ import numpy as np
 
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
 STARTS = ('rest', 'cruising')
-METHODS = ('none', 'pinv', 'reallocation', 'tracking', 'top1', 'paper', 'recovery')
+METHODS = ('none', 'pinv', 'reallocation', 'tracking', 'top1', 'paper', 'recovery', 'mpc')
 START_POSITION = (0.0, 0.0, 5.0)
 CRUISE_S = 4.5             # the demo's fault time: 3 m short of a goal 5 m ahead
 NEAR_M = 0.2               # the predecessors' success radius
@@ -78,6 +79,7 @@ METHOD_PARAMETERS = {
     'top1': {'strategy': 'top1', **NO_REPLANS},
     'paper': {'strategy': 'paper', **NO_REPLANS},
     'recovery': {},
+    'mpc': {'strategy': 'mpc', **NO_REPLANS},
 }
 
 

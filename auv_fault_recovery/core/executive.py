@@ -97,6 +97,7 @@ class ExecutiveSettings:
     warm_start: bool
     strategy: str
     uncertainty: UncertaintyModel = UncertaintyModel()
+    portfolio_mpc: bool = False
 
     @classmethod
     def from_values(cls, values: dict | None = None) -> 'ExecutiveSettings':
@@ -124,7 +125,8 @@ class ExecutiveSettings:
                        damping_std=v['uncertainty_damping_std'],
                        thrust_std=v['uncertainty_thrust_std'],
                        added_mass_std=v['uncertainty_added_mass_std'],
-                       current_std=v['uncertainty_current_std']))
+                       current_std=v['uncertainty_current_std']),
+                   portfolio_mpc=bool(v['portfolio_mpc']))
 
     @property
     def dt(self) -> float:
@@ -139,7 +141,13 @@ class ActivePlan:
     plan: RecoveryPlan
     start_s: float
     kind: str                 # 'plan', 'replan' or 'update': how it came to be
+    realtime: bool = False    # an NMPC solves in a worker thread (the node), else in line
     _law: Any = field(default=None, repr=False)   # the feedback law, built on first use
+
+    def close(self) -> None:
+        """Stop what the plan's law runs in the background (an NMPC's solver thread)."""
+        if self._law is not None and hasattr(self._law, 'close'):
+            self._law.close()
 
     @property
     def end_s(self) -> float:
@@ -161,7 +169,10 @@ class ActivePlan:
             return None
         if self.plan.strategy != 'open_loop':
             if self._law is None:
-                self._law = self.plan.feedback.controller(setup.vehicle, setup.faults)
+                options = {'asynchronous': True} if self.realtime and \
+                    self.plan.strategy == 'mpc' else {}
+                self._law = self.plan.feedback.controller(setup.vehicle, setup.faults,
+                                                          **options)
             return self._law.command(t, state)
         k = min(setup.steps - 1, int(math.floor(t / setup.dt + 1e-9)))
         command = np.array(hold)
@@ -229,7 +240,9 @@ def choose_strategy(plan: RecoveryPlan, settings: ExecutiveSettings) -> Recovery
     if settings.strategy in ('paper', 'top1'):
         flown = plan if settings.strategy == 'paper' else select_top1(plan)
         return dataclasses.replace(flown, strategy_label=f'policy {flown.selected_rank}')
-    kinds = portfolio.KINDS if settings.strategy == 'auto' else (settings.strategy,)
+    kinds = (settings.strategy,)
+    if settings.strategy == 'auto':
+        kinds = portfolio.ALL_KINDS if settings.portfolio_mpc else portfolio.KINDS
     chosen = settings.planner
     outcome = portfolio.score_portfolio(plan, chosen.noise_runs, chosen.noise_std,
                                         chosen.noise_seed, chosen.alpha,
@@ -258,6 +271,7 @@ class RecoveryExecutive:
         self.settings = settings or ExecutiveSettings.from_values()
         self.planner = planner
         self.clock_rate = 1.0          # node-clock seconds per wall second (the node sets it)
+        self.realtime = False          # the node sets it: an NMPC then solves off its thread
         self._n = vehicle.thruster_count
         self._library = PlanLibrary(capacity=library_size)
         self._odometry: tuple | None = None        # (stamp_s, state vector)
@@ -391,12 +405,12 @@ class RecoveryExecutive:
                 self._log('warn', f'replan failed, the running plan goes on: {failure}')
                 self._outbox.append(('status',))
                 return
-            self._pending = ActivePlan(plan, request.start_s, kind)
+            self._pending = ActivePlan(plan, request.start_s, kind, self.realtime)
         else:
             if plan is None:
                 self._set_mode('failed', failure)
                 return
-            self._active = ActivePlan(plan, request.start_s, kind)
+            self._active = ActivePlan(plan, request.start_s, kind, self.realtime)
             self._end_error_replanned = None
             self._mission_end_s = request.start_s + plan.setup.horizon
             self._library.add(plan.setup, plan.theta)
@@ -413,6 +427,8 @@ class RecoveryExecutive:
     def tick(self, now: float) -> np.ndarray | None:
         """Return the thruster command for `now`, or None when nothing is to be commanded."""
         if self._pending is not None and now >= self._pending.start_s:
+            if self._active is not None:
+                self._active.close()
             self._active, self._pending = self._pending, None
             self._replans += 1
             self._outbox.append(('plan', self._active))
@@ -491,6 +507,9 @@ class RecoveryExecutive:
         if self._cancel is not None:
             self._cancel.set()
         self._cancel = None
+        for plan in (self._active, self._pending):
+            if plan is not None:
+                plan.close()
         self._active = None
         self._pending = None
         self._replan_active = False
@@ -614,6 +633,8 @@ class RecoveryExecutive:
                                    kind='update')
                 return
             self._log('info', f'fault estimate moves the end by {moved:.3f} m: no replan')
+        if active.plan.strategy == 'mpc':
+            return      # it re-solves every resolve_period_s from the odometry itself
         period = settings.replan_period_s
         first_start = self._mission_end_s - (active.plan.setup.horizon
                                              if self._replans == 0 else math.nan)

@@ -24,7 +24,10 @@ noisy simulation and fly the most robust. The candidates here are
   - 'reallocation': the go-to-point feedback law over the controllable thrusters
     (feedback.ReallocationFeedback);
   - 'tracking k': policy k's predicted trajectory tracked by feedback, its commands as feed-
-    forward (feedback.TrackingFeedback), so open-loop drift is corrected every step.
+    forward (feedback.TrackingFeedback), so open-loop drift is corrected every step;
+  - 'mpc' (only when asked for: parameter portfolio_mpc, or strategy mpc): the NMPC peer
+    (core/mpc.py), rated by its proxy (mpc.mpc_noisy_rollouts: 0.5 to 1 s of CPU, which
+    does not fit the default 1 s budget beside the search, hence off by default).
 Every candidate is flown through the SAME M noisy runs (common random numbers: the same
 command noise sequences) and scored by the same eqs. (3)-(6) in one table. The selection
 rule adds two safeguards to the paper's alpha-weighted score, both measured on the scenario
@@ -39,7 +42,9 @@ import dataclasses
 from dataclasses import dataclass
 
 from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackGains, \
-    FeedbackSpec
+    FeedbackSpec, TrackingFeedback
+from auv_fault_recovery.core.mpc import mpc_noisy_rollouts, MpcSettings, NmpcController, \
+    reference_flight
 from auv_fault_recovery.core.planner import RecoveryPlan
 from auv_fault_recovery.core.robustness import RobustnessTable, score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, RolloutSetup
@@ -47,6 +52,7 @@ from auv_fault_recovery.core.uncertainty import UncertaintyModel
 import numpy as np
 
 KINDS = ('open_loop', 'reallocation', 'tracking')
+ALL_KINDS = KINDS + ('mpc',)
 SHARE_MARGIN = 0.1     # a selectable candidate's success share is within this of the best
 
 
@@ -66,6 +72,23 @@ class PortfolioOutcome:
         """Return one dict per candidate: label, kind and the table's columns."""
         return [{'label': label, 'kind': kind, **row.as_row()}
                 for label, kind, row in zip(self.labels, self.kinds, self.table.candidates)]
+
+
+@dataclass(frozen=True)
+class MpcSpec:
+    """The NMPC peer as a strategy (core/mpc.py): what its controller needs but the model."""
+
+    goal_xyz: tuple
+    z_ref: float
+    current_ned: tuple = (0.0, 0.0, 0.0)
+    settings: MpcSettings = MpcSettings()
+
+    def controller(self, vehicle, faults, asynchronous: bool = False) -> NmpcController:
+        """Return a fresh controller; asynchronous (the node) solves in a worker thread."""
+        settings = dataclasses.replace(self.settings, deterministic=False) if asynchronous \
+            else self.settings
+        return NmpcController(vehicle, faults, self.goal_xyz, self.z_ref, settings,
+                              current_ned=self.current_ned, asynchronous=asynchronous)
 
 
 def tracking_spec(plan_states: np.ndarray, plan_setpoints: np.ndarray, setup: RolloutSetup,
@@ -162,8 +185,28 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
         finals.append(noisy.final_state[:, :2].reshape(count, runs, 2))
         times.append(noisy.time_to_target.reshape(count, runs))
         costs.append(clean.cost)
+    if 'mpc' in kinds:
+        # Its own closed-loop noisy runs do not fit the budget (8.5 s of CPU a run): the
+        # proxy of mpc.mpc_noisy_rollouts, its first solve's prediction tracked by feedback.
+        spec = MpcSpec((*setup.target, goal_z), goal_z, tuple(setup.current))
+        controller = spec.controller(setup.vehicle, setup.faults)
+        noisy = mpc_noisy_rollouts(controller, setup, noise, perturbation=draws, gains=gains)
+        reference, feedforward = reference_flight(controller, np.array(setup.start), setup.dt,
+                                                  setup.current)
+        clean = batched_feedback_rollout(setup, TrackingFeedback(
+            setup.vehicle, setup.faults, reference, feedforward, setup.dt,
+            tuple(controller.goal), goal_z, gains), record=True)
+        labels.append('mpc')
+        kind_of.append('mpc')
+        ranks.append(0)
+        specs.append(spec)
+        states.append(clean.states)
+        commands.append(clean.commands)
+        finals.append(noisy.final_state[None, :, :2])
+        times.append(noisy.time_to_target[None])
+        costs.append(clean.cost)
     if not labels:
-        raise ValueError(f'kinds must name at least one of {KINDS}, got {kinds!r}')
+        raise ValueError(f'kinds must name at least one of {ALL_KINDS}, got {kinds!r}')
     predicted = np.concatenate(states)
     final_positions = np.concatenate(finals)
     target = np.array(setup.target)

@@ -26,7 +26,7 @@ from typing import Any
 
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS
 
-STRATEGIES = ('auto', 'paper', 'top1', 'reallocation', 'tracking')
+STRATEGIES = ('auto', 'paper', 'top1', 'reallocation', 'tracking', 'mpc')
 """What the recovery flies: the robustness selection over the portfolio, or one method forced."""
 
 # name: (default, description, (low, high) or None, read_only)
@@ -92,7 +92,10 @@ PARAMETERS: dict[str, tuple] = {
                  'candidate strategy: open-loop policies, re-allocation feedback, tracking of '
                  'each policy), or one forced for tuning and comparison: paper (the '
                  'covariance-selected open-loop policy), top1 (the noiselessly best policy), '
-                 'reallocation, tracking.', None, False),
+                 'reallocation, tracking, mpc (the NMPC peer, core/mpc.py).', None, False),
+    'portfolio_mpc': (False, 'Rate the NMPC peer in the auto portfolio too (by its proxy: 0.5 '
+                      'to 1 s more CPU per plan, over the 1 s budget on 2 cores).', None,
+                      False),
     'uncertainty_damping_std': (0.1, 'Std of the damping factor (around 1) each robustness run '
                                 'of the portfolio draws (core/uncertainty.py: 0.8 at 2 sigma).',
                                 (0.0, 1.0), False),
