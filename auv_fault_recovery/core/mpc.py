@@ -72,11 +72,12 @@ computed from the state at t_s is indexed from t_s when it arrives.
 
 Defaults: horizon 15 s, 30 intervals, re-solve every 0.5 s and the solve budget of 0.15 s are
 the issue's (its throwaway MPC's, which reached every goal of its five scenarios). Measured with
-these settings on four of those scenarios (60 s flights, sigma = 0.02; see bench/bench_mpc.py):
-the warm solves needed 3 to 4 IPOPT iterations median, 9 to 12 at the 95th percentile, and a
-single solve of 480 hit 30: `max_iterations` = 30 is 2.5 times the p95. The cold solve needed
-29 to 63 iterations (`cold_max_iterations` = 300 is IPOPT's own default of 3000 cut to what
-stays within a second or two). The weights (position 1 per interval, terminal position 50,
+these settings in bench/bench_mpc.py (its six rows, 2 runs of 60 s each at sigma = 0.02:
+1,428 warm solves): the warm solves needed 3 IPOPT iterations median, 9 at the 95th percentile
+and 30 at most (one solve, not converged): `max_iterations` = 30 is 3 times the p95; CPU time
+per warm solve 40 ms median, 96 ms p95 (wall time on the loaded machine 0.33 s / 0.95 s).
+The cold solve needed 29 to 63 iterations, 0.2 to 0.7 s of CPU (`cold_max_iterations` = 300 is
+IPOPT's own default of 3000 cut to what stays within a second or two). The weights (position 1 per interval, terminal position 50,
 terminal velocity 200: stop at the goal rather than sail through it; command 0.01 and command
 rate 0.1 against chattering under noise) were a first choice, not tuned: with them the four
 scenarios ended 0.2 to 0.5 mm from the goal and reached 0.2 m in 5.5 to 17.5 s, the issue's
@@ -909,11 +910,16 @@ def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray | No
     prediction tracked with its commands as feedforward by the project's tracking law
     (feedback.TrackingFeedback; its re-allocation law on the goal after the horizon), every
     run at once in the batched feedback kernel: 0.5 to 1 s of CPU, the cold solve included.
-    Against the NMPC itself on the same noise (bench_mpc.py --proxy, 10 runs of 60 s at
-    sigma = 0.05, surge_port dead to (3, 0) m): final error mean 0.4 against 1.2 mm, p95 0.8
-    against 2.1 mm, mean time to 2 cm 7.5 against 7.1 s; both far inside the 2 cm tolerance,
-    so the proxy ranks the NMPC where its own runs would. It is optimistic where the goal is
-    beyond the first horizon (the re-allocation law, not the NMPC, finishes the approach).
+    Against the NMPC itself on the same noise (bench_mpc.py --proxy: 10 runs of 60 s at
+    sigma = 0.05 from rest; surge_port dead to (3, 0) and (-2, 4) m, surge_starboard dead to
+    (0, 3) m): final error mean 0.4 mm against 1.2 to 1.3 mm, p95 0.8 against 2.1 to 2.3 mm,
+    C (product of diag Q) 1.6e-14 to 1.8e-14 against 0.95e-12 to 1.02e-12 m^4: the proxy's
+    feedback holds the goal tighter than the NMPC's weights do, so it flatters the spread; mean
+    time to 2 cm 7.5 against 7.1 s, 24.7 against 19.2 s and 18.1 against 14.3 s: slower where
+    the goal lies beyond the first 15 s horizon (the re-allocation law, not the NMPC, finishes
+    the approach), so it penalises R = E[d] + E[t] by 0.4 to 5.5 s. Both are orders of
+    magnitude inside the open-loop policies' figures (0.1 to 0.3 m, C ~ 1e-4 m^4 in the
+    README), so the proxy ranks the NMPC where its own runs would against them.
     """
     from auv_fault_recovery.core import feedback
     if setup.vehicle is not controller.vehicle and setup.vehicle != controller.vehicle:
