@@ -77,9 +77,10 @@ these settings in bench/bench_mpc.py (its six rows, 2 runs of 60 s each at sigma
 and 30 at most (one solve, not converged): `max_iterations` = 30 is 3 times the p95; CPU time
 per warm solve 40 ms median, 96 ms p95 (wall time on the loaded machine 0.33 s / 0.95 s).
 The cold solve needed 29 to 63 iterations, 0.2 to 0.7 s of CPU (`cold_max_iterations` = 300 is
-IPOPT's own default of 3000 cut to what stays within a second or two). The weights (position 1 per interval, terminal position 50,
-terminal velocity 200: stop at the goal rather than sail through it; command 0.01 and command
-rate 0.1 against chattering under noise) were a first choice, not tuned: with them the four
+IPOPT's own default of 3000 cut to what stays within a second or two). The weights (position
+1 per interval, terminal position 50, terminal velocity 200: stop at the goal rather than sail
+through it; command 0.01 and command rate 0.1 against chattering under noise) were a first
+choice, not tuned: with them the four
 scenarios ended 0.2 to 0.5 mm from the goal and reached 0.2 m in 5.5 to 17.5 s, the issue's
 figures.
 """
