@@ -22,7 +22,9 @@ anywhere: in the imports, in rclpy.init, in the node's constructor, while it spi
 inside destroy_node (where the KeyboardInterrupt of the former handler left a traceback and exit
 code -2, issue #12).
 
-So no handler here raises. SIGINT and SIGTERM only set a stop request (`stop_requested`);
+So no handler here raises. Before rclpy.init (the imports, which can take seconds) there is
+nothing to shut down, and a stop signal exits 0 at once. After it, SIGINT and SIGTERM only set
+a stop request (`stop_requested`);
 rclpy's own handlers, which rclpy.init installs for both signals on top of ours (they call the
 previous handler first), shut the context down and wake the executor, so rclpy.spin returns.
 spin_node checks the request before rclpy.init, before the node is made and before it spins;
@@ -39,7 +41,9 @@ before any code of this package runs, still ends the process the default way.
 """
 
 import importlib
+import os
 import signal
+import sys
 import threading
 from typing import Callable, TYPE_CHECKING
 
@@ -48,10 +52,17 @@ if TYPE_CHECKING:
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _stop = threading.Event()
+_starting = threading.Event()    # set until rclpy.init: nothing to shut down yet
 
 
 def _on_stop_signal(signum: int, frame) -> None:
     _stop.set()
+    if _starting.is_set():
+        # Still importing (the recovery node's imports took over 10 s on a loaded machine, and
+        # launch kills at 10 s): no context, no node, nothing to release; exit 0 at once.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
 
 
 def stop_requested() -> bool:
@@ -60,7 +71,13 @@ def stop_requested() -> bool:
 
 
 def install_signal_handlers() -> None:
-    """Make SIGINT and SIGTERM set the stop request; never raise (main thread only)."""
+    """
+    Make SIGINT and SIGTERM set the stop request; never raise (main thread only).
+
+    Until spin_node calls rclpy.init, a stop signal ends the process at once with code 0.
+    """
+    if not _stop.is_set():
+        _starting.set()
     for signum in STOP_SIGNALS:
         signal.signal(signum, _on_stop_signal)
 
@@ -87,6 +104,7 @@ def spin_node(make_node: Callable[[], 'Node'], args: list[str] | None = None,
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args)
+    _starting.clear()
     node = None
     try:
         if stop_requested():
