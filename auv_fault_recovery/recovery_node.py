@@ -30,12 +30,13 @@ from typing import Any
 
 from auv_fault_recovery import conversions
 from auv_fault_recovery.core import dynamics
-from auv_fault_recovery.core.executive import ActivePlan, ExecutiveSettings, PlanRequest, \
-    RecoveryExecutive, run_request
+from auv_fault_recovery.core.executive import ActivePlan, choose_strategy, ExecutiveSettings, \
+    PlanRequest, RecoveryExecutive, run_request
 from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.planner import plan_recovery
 from auv_fault_recovery.core.recovery_parameters import check_parameters, coerce_value, \
     PARAMETERS
-from auv_fault_recovery.core.rollout import batched_rollout, RolloutSetup
+from auv_fault_recovery.core.rollout import RolloutSetup
 from auv_fault_recovery.core.vehicle import default_vehicle_config_path, load_vehicle_config
 from auv_fault_recovery.node_main import spin_node
 from geometry_msgs.msg import PointStamped, PoseStamped
@@ -88,6 +89,7 @@ class RecoveryNode(Node):
         self._executive.realtime = True       # an NMPC strategy solves off the executor
         self._last_status_wall = 0.0
         self._clock_samples: list = []              # (wall, node clock) pairs
+        self._closing = threading.Event()           # set by destroy_node: workers go quiet
 
         self._setpoints_pub = self.create_publisher(Float64MultiArray, 'thruster_setpoints',
                                                     COMMANDS)
@@ -208,11 +210,15 @@ class RecoveryNode(Node):
 
     def _plan_worker(self, request: PlanRequest) -> None:
         def progress(report) -> None:
+            if self._closing.is_set():
+                return
             with self._lock:
                 self._executive.on_progress(request.job, report)
             self._publish_status()
 
         plan, failure = run_request(self._executive, request, self._now_s(), progress)
+        if self._closing.is_set():
+            return          # the node is going: nothing is left to publish on
         if failure:
             self.get_logger().error(f'{request.kind} failed: {failure}')
         with self._lock:
@@ -269,14 +275,25 @@ class RecoveryNode(Node):
         self._path_pub.publish(path)
 
     def warm_up(self) -> None:
-        """Compile (or load from cache) the rollout kernel now, not on the first fault."""
-        setup = RolloutSetup(self._vehicle, FaultState.with_dead(self._n, [0]),
-                             tuple(np.concatenate([np.zeros(3), [1.0, 0, 0, 0],
-                                                   np.zeros(6 + self._n)])), (1.0, 0.0))
-        batched_rollout(setup, np.zeros((2, setup.parameter_count)))
+        """
+        Compile (or load from numba's cache) every rollout kernel now, in the main thread.
+
+        A tiny recovery computation runs all of them: the open-loop kernel (search, seed,
+        refinement, noisy runs) and the feedback kernel (re-allocation, tracking). Not on the
+        first fault: that would add the compile time to the recovery, and a kernel first
+        compiled in a worker thread raced LLVM's global state (an LLVM assertion, seen once).
+        """
+        start = np.concatenate([[0.0, 0.0, 1.0, 1.0, 0, 0, 0], np.zeros(6 + self._n)])
+        setup = RolloutSetup(self._vehicle, FaultState.with_dead(self._n, [0]), tuple(start),
+                             (0.5, 0.0), horizon=1.0)
+        settings = ExecutiveSettings.from_values({
+            **self._values, 'max_generations': 2, 'noise_runs': 2, 'n_top': 1,
+            'strategy': 'auto', 'portfolio_mpc': False})
+        choose_strategy(plan_recovery(setup, settings.planner), settings)
 
     def destroy_node(self) -> None:
         """Cancel a running search before the node goes."""
+        self._closing.set()
         with self._lock:
             self._executive.on_faults(self._now_s(), FaultState.healthy(self._n))
             self._executive.take_events()

@@ -22,6 +22,7 @@ import time
 
 from auv_fault_recovery import conversions
 from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.feedback import ReallocationFeedback
 from auv_fault_recovery.core.rollout import initial_state
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 from builtin_interfaces.msg import Time
@@ -209,7 +210,7 @@ def test_executor_stays_responsive_while_planning(probe) -> None:
     4 s deadline; the test asserts no gap of a quarter of that, which separates "blocked" from
     scheduling noise on 2 busy cores. The latency figure itself (the issue's 50 ms bound on
     the largest gap; 13 to 17 ms measured on an idle machine of the CI kind, 56 ms with eight
-    other processes busy) is a benchmark: bench/bench_loop.py prints it.
+    other processes busy) is a benchmark: bench/bench_responsiveness.py prints it.
     """
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -261,7 +262,9 @@ def plan_messages(inbox) -> list:
 
 
 def test_replans_at_the_period_and_hands_over_bumplessly(probe, start_node) -> None:
-    process = start_node('recovery_node', *QUICK, '-p', 'replan_period_s:=2.0', '-p',
+    # The paper's open-loop policy: the commands are the plans' own setpoints.
+    process = start_node('recovery_node', *QUICK, '-p', 'strategy:=paper', '-p',
+                         'replan_period_s:=2.0', '-p',
                          'horizon_s:=30.0', '-p', 'deadline_s:=0.5', '-p',
                          'start_margin_s:=0.3')
     assert probe.wait_for_node_ready('recovery_node', 30.0)
@@ -307,6 +310,36 @@ def test_replans_at_the_period_and_hands_over_bumplessly(probe, start_node) -> N
     assert process.poll() is None and setpoints.snapshot()
 
 
+def test_a_feedback_strategy_flies_from_the_odometry_and_hands_over_bumplessly(
+        probe, start_node) -> None:
+    process = start_node('recovery_node', *QUICK, '-p', 'strategy:=reallocation', '-p',
+                         'replan_period_s:=2.0')
+    assert probe.wait_for_node_ready('recovery_node', 30.0)
+    plans = probe.subscribe('recovery/plan', String, LATCHED)
+    arrivals: list = []
+    probe.node.create_subscription(
+        Float64MultiArray, 'thruster_setpoints',
+        lambda m: arrivals.append((probe.node.get_clock().now().nanoseconds * 1e-9,
+                                   np.array(m.data))), 50)
+    vehicle = Vehicle(probe)            # stands still: the law sees the same state throughout
+    vehicle.publish_goal(3.0, 0.0)
+    faults = FaultState.with_dead(5, [0])
+    vehicle.publish_faults(faults)
+    assert plans.wait_for(lambda _: len(plan_messages(plans)) >= 3, 60.0)
+    history = plan_messages(plans)
+    assert {p['strategy'] for p in history} == {'reallocation'}
+    # From the first plan's start on, through every hand-over, the setpoints are the law's
+    # command for the odometry: never the hold, never a jump.
+    expected = ReallocationFeedback(VEHICLE, faults, (3.0, 0.0, 5.0), 5.0).command(
+        0.0, vehicle.state)
+    flying = [c for t, c in arrivals if t > history[0]['start_time_s'] + 0.1]
+    assert len(flying) > 20
+    np.testing.assert_allclose(np.array(flying), np.tile(expected, (len(flying), 1)),
+                               atol=1e-6)
+    assert np.any(expected[[1, 4]] != 0.0)
+    assert process.poll() is None
+
+
 def test_replans_when_the_vehicle_leaves_the_predicted_path(probe, start_node) -> None:
     start_node('recovery_node', *QUICK, '-p', 'replan_deviation_m:=0.05', '-p',
                'horizon_s:=30.0')
@@ -323,7 +356,7 @@ def test_replans_when_the_vehicle_leaves_the_predicted_path(probe, start_node) -
 
 def test_a_plan_predicted_to_miss_the_goal_is_refined_while_it_flies(probe, start_node) -> None:
     start_node('recovery_node', *QUICK, '-p', 'replan_end_error_m:=0.01', '-p',
-               'horizon_s:=30.0', '-p', 'max_generations:=3')
+               'horizon_s:=30.0', '-p', 'max_generations:=3', '-p', 'strategy:=paper')
     assert probe.wait_for_node_ready('recovery_node', 30.0)
     status = probe.subscribe('recovery/status', String, LATCHED)
     plans = probe.subscribe('recovery/plan', String, LATCHED)
