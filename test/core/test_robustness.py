@@ -191,3 +191,40 @@ def test_rows_carry_each_candidates_scalars_and_the_selected_row_is_the_selectio
         assert row['reward'] == pytest.approx(errors.mean() + mean_time)
         assert row['score'] == candidate.score == candidate.covariance_normalised
         assert all(isinstance(value, (int, float)) for value in row.values())
+
+
+def test_errors_are_measured_from_the_target_wherever_it_is() -> None:
+    # The same outcomes about a target at (3, -2) and about the origin score alike.
+    rng = np.random.default_rng(12)
+    around = rng.normal(0.0, 1.0, size=(3, 30, 2)) * np.array([0.3, 0.1, 0.2])[:, None, None]
+    around[1] += [0.4, 0.0]
+    target = np.array([3.0, -2.0])
+    times = np.full((3, 30), np.inf)
+    here = score_candidates(around, times, TARGET, 60.0, 0.02, alpha=0.5)
+    there = score_candidates(around + target, times, target, 60.0, 0.02, alpha=0.5)
+    for a, b in zip(here.candidates, there.candidates):
+        assert b.mean_final_error == pytest.approx(a.mean_final_error)
+        assert b.reward == pytest.approx(a.reward)
+        assert b.covariance_score == pytest.approx(a.covariance_score)
+    assert there.candidates[1].mean_final_error == pytest.approx(
+        np.mean(np.linalg.norm(around[1], axis=1)))
+    assert there.selected == here.selected
+
+
+def test_the_chosen_metric_and_the_default_near_radius_are_used() -> None:
+    rng = np.random.default_rng(13)
+    finals = rng.normal(0.0, 1.0, size=(2, 30, 2)) * np.array([[0.1, 0.3], [0.2, 0.2]])[:, None]
+    table = score_candidates(finals, np.zeros((2, 30)), TARGET, 60.0, 0.02, 0.5,
+                             metric='trace')
+    for p, candidate in enumerate(table.candidates):
+        assert candidate.covariance_score == pytest.approx(np.trace(np.cov(finals[p].T)))
+        # near defaults to 0.2 m, the planner's near_m.
+        errors = np.linalg.norm(finals[p], axis=1)
+        assert candidate.share_within_near == pytest.approx(np.mean(errors <= 0.2))
+    assert 0.0 < table.candidates[0].share_within_near < 1.0
+
+
+@pytest.mark.parametrize('shape', [(2, 3, 3), (2, 3), (2, 3, 2, 1)])
+def test_final_positions_must_be_n_by_m_by_2(shape: tuple) -> None:
+    with pytest.raises(ValueError, match='final_positions'):
+        score_candidates(np.zeros(shape), np.zeros((2, 3)), TARGET, 60.0, 0.02, 0.5)
