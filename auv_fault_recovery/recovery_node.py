@@ -193,11 +193,11 @@ class RecoveryNode(Node):
                 status = True
             elif event[0] == 'plan':
                 self._publish_plan(event[1])
+        if status:      # before the workers start: their first seconds hold the GIL
+            self._publish_status(force=True)
         for request in requests:
             threading.Thread(target=self._plan_worker, args=(request,), daemon=True,
                              name=f'recovery_{request.kind}_{request.job}').start()
-        if status:
-            self._publish_status(force=True)
 
     def _log(self, level: str, text: str) -> None:
         # One call site per severity: rclpy's logger refuses a site that changes severity.

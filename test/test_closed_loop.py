@@ -92,7 +92,8 @@ def test_nominal_drive_fault_isolation_plan_and_recovery(probe, start_node) -> N
                                             for m in msgs), 30.0)
     first_planning = next(json.loads(m.data) for m in status.snapshot()
                           if json.loads(m.data)['state'] == 'planning')
-    assert first_planning['time_s'] - injected_s <= 0.5 + 0.2   # + one odometry period
+    # since_s: the node-clock time of the fault message that started the planning.
+    assert first_planning['since_s'] - injected_s <= 0.5 + 0.2   # + one odometry period
     assert plans.wait_for_count(1, 60.0)
     assert status.wait_for(lambda msgs: json.loads(msgs[-1].data)['state'] in ('done', 'failed'),
                            120.0)

@@ -279,6 +279,7 @@ class RecoveryExecutive:
         self._faults = FaultState.healthy(self._n)
         self.mode = 'idle'
         self.reason = ''
+        self.mode_since_s = math.nan     # node-clock time of the event that set the mode
         self._job = 0
         self._cancel: threading.Event | None = None
         self._active: ActivePlan | None = None
@@ -366,7 +367,7 @@ class RecoveryExecutive:
         if faults.is_healthy:
             self._cancel_job()
             self._estimator = None
-            self._set_mode('idle', 'all thrusters healthy')
+            self._set_mode('idle', 'all thrusters healthy', now)
             return
         if self._estimator is None:
             self._estimator = CurrentEstimator(self.vehicle, faults)
@@ -398,7 +399,7 @@ class RecoveryExecutive:
             if plan is None:
                 if failure.startswith('infeasible'):
                     self._cancel_job()
-                    self._set_mode('failed', failure)
+                    self._set_mode('failed', failure, now)
                     return
                 self._last_replan_reason = f'replan failed: {failure}'
                 self._replan_retry_s = request.start_s
@@ -408,7 +409,7 @@ class RecoveryExecutive:
             self._pending = ActivePlan(plan, request.start_s, kind, self.realtime)
         else:
             if plan is None:
-                self._set_mode('failed', failure)
+                self._set_mode('failed', failure, now)
                 return
             self._active = ActivePlan(plan, request.start_s, kind, self.realtime)
             self._end_error_replanned = None
@@ -422,7 +423,7 @@ class RecoveryExecutive:
                   (f'; {late:.2f} s late on the predicted start' if late > 0 else ''))
         if kind == 'plan':
             self._outbox.append(('plan', self._active))
-            self._set_mode('executing', f'plan starts at t = {request.start_s:.2f} s')
+            self._set_mode('executing', f'plan starts at t = {request.start_s:.2f} s', now)
 
     def tick(self, now: float) -> np.ndarray | None:
         """Return the thruster command for `now`, or None when nothing is to be commanded."""
@@ -449,7 +450,7 @@ class RecoveryExecutive:
             if flown is None and now - active.start_s >= active.plan.setup.horizon and \
                     not self.busy():
                 self._set_mode('done', f'plan finished; distance to goal '
-                               f'{self.distance_to_goal():.3f} m')
+                               f'{self.distance_to_goal():.3f} m', now)
                 return np.zeros(self._n)
             if flown is not None:
                 command = flown
@@ -466,7 +467,7 @@ class RecoveryExecutive:
 
     def status(self, now: float) -> dict:
         """Return the status as a JSON-friendly dict."""
-        payload = {'state': self.mode, 'reason': self.reason,
+        payload = {'state': self.mode, 'reason': self.reason, 'since_s': self.mode_since_s,
                    'faults': [self._faults.kind(i) for i in range(self._n)],
                    'plan_start_s': self._first_start_s, 'replans': self._replans,
                    'replanning': self.busy(), 'last_replan_reason': self._last_replan_reason,
@@ -493,7 +494,9 @@ class RecoveryExecutive:
     def _log(self, level: str, text: str) -> None:
         self._outbox.append(('log', level, text))
 
-    def _set_mode(self, mode: str, reason: str) -> None:
+    def _set_mode(self, mode: str, reason: str, now: float = math.nan) -> None:
+        if mode != self.mode:
+            self.mode_since_s = now
         changed = mode != self.mode or reason != self.reason
         self.mode, self.reason = mode, reason
         if mode != 'planning' and not self._replan_active:
@@ -546,7 +549,8 @@ class RecoveryExecutive:
         faults = self._faults
         if self._odometry is None or self._goal is None:
             missing = 'odometry' if self._odometry is None else 'goal'
-            self._set_mode('waiting', f'fault set {faults.signature()}: waiting for {missing}')
+            self._set_mode('waiting', f'fault set {faults.signature()}: waiting for {missing}',
+                           now)
             return
         stamp, state = self._odometry
         goal = self._goal
@@ -567,7 +571,7 @@ class RecoveryExecutive:
             initial = library.lookup(setup) if warm else None
             return setup, initial if initial is not None and len(initial) else None
 
-        self._set_mode('planning', f'fault set {faults.signature()}')
+        self._set_mode('planning', f'fault set {faults.signature()}', now)
         self._request(now, 'plan', start_s, 'new fault set', prepare)
 
     def _start_replan(self, now: float, reason: str, kind: str = 'replan') -> None:
