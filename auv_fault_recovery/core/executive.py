@@ -42,6 +42,7 @@ Lifecycle, as recovery_node.py documented it before the executive took it over:
   the new estimate, and only if that moves its final position by more than the deviation
   threshold is it replanned, warm, without a new hold. A thruster that newly fails starts a
   fresh plan (with a hold), since the running plan's thrusters are no longer what it assumed.
+- A new goal while a plan runs is taken up by a replan (no hold); after done, by a new plan.
 - A plan that arrives for a cancelled job is dropped; one that arrives after its start time
   starts at once (it is late, the log says by how much).
 - From the fault on, a Kalman filter (core/disturbance.py) estimates the water current from
@@ -353,8 +354,8 @@ class RecoveryExecutive:
         """Take the goal (x, y, z) NED."""
         self._goal = np.array(goal, dtype=float)
         self._log('info', f'goal ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}) m NED')
-        if self.mode == 'waiting':
-            self._start_planning(now)
+        if self.mode == 'waiting' or (self.mode == 'done' and not self._faults.is_healthy):
+            self._start_planning(now)       # (a running plan takes it up in _check_replan)
 
     def on_faults(self, now: float, faults: FaultState) -> None:
         """Take the isolated fault set."""
@@ -637,6 +638,9 @@ class RecoveryExecutive:
                                    kind='update')
                 return
             self._log('info', f'fault estimate moves the end by {moved:.3f} m: no replan')
+        if np.linalg.norm(np.array(active.plan.setup.target) - self._goal[:2]) > 1e-6:
+            self._start_replan(now, 'new goal')
+            return
         if active.plan.strategy == 'mpc':
             return      # it re-solves every resolve_period_s from the odometry itself
         period = settings.replan_period_s

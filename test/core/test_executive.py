@@ -357,3 +357,23 @@ def test_a_feedback_strategy_is_flown_from_the_odometry() -> None:
     np.testing.assert_allclose(executive.tick(replan.start_s),
                                new.feedback.controller(VEHICLE, DEAD).command(0.0, state))
     assert executive.active.plan is new
+
+
+def test_a_new_goal_is_taken_up_by_a_replan_and_after_done_by_a_new_plan() -> None:
+    executive = started()
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 1.0
+    executive.tick(now)
+    assert not executive.take_requests()
+    executive.on_goal(now, np.array([1.0, 1.0, 5.0]))
+    executive.tick(now + 0.05)
+    [replan] = executive.take_requests()
+    assert replan.kind == 'replan' and replan.reason == 'new goal'
+    executive.on_plan_result(now + 0.1, replan, *run_request(executive, replan, now + 0.1))
+    executive.tick(replan.start_s)
+    assert executive.active.plan.setup.target == (1.0, 1.0)
+    executive.tick(executive.active.end_s + 1.0)
+    assert executive.mode == 'done'
+    executive.on_goal(executive.active.end_s + 1.5, GOAL)
+    assert executive.mode == 'planning'
+    assert [r.kind for r in executive.take_requests()] == ['plan']
