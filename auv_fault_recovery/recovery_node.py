@@ -29,6 +29,7 @@ import time
 from typing import Any
 
 from auv_fault_recovery import conversions
+from auv_fault_recovery.campaign.plan_library_file import install_records, load_plan_library
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.executive import ActivePlan, choose_strategy, ExecutiveSettings, \
     PlanRequest, RecoveryExecutive, run_request
@@ -87,6 +88,8 @@ class RecoveryNode(Node):
             self._vehicle, ExecutiveSettings.from_values(self._values),
             library_size=self._values['plan_library_size'])
         self._executive.realtime = True       # an NMPC strategy solves off the executor
+        if self._values['plan_library_file']:
+            self._load_plan_library(self._values['plan_library_file'])
         self._last_status_wall = 0.0
         self._clock_samples: list = []              # (wall, node clock) pairs
         self._closing = threading.Event()           # set by destroy_node: workers go quiet
@@ -104,6 +107,16 @@ class RecoveryNode(Node):
         self._publish_status(force=True)
         self.get_logger().info(f'recovery_node ready: {self._vehicle.name}, thrusters '
                                f'{", ".join(self._vehicle.thruster_names)}')
+
+    def _load_plan_library(self, path: str) -> None:
+        """Install a campaign's plans for warm starts; a bad file is reported, not fatal."""
+        try:
+            records = load_plan_library(path, self._vehicle.name)
+        except ValueError as error:
+            self.get_logger().error(f'plan_library_file not loaded: {error}')
+            return
+        added = install_records(self._executive.library, records, self._n)
+        self.get_logger().info(f'plan library {path}: {added} of {len(records)} plans loaded')
 
     # Parameters -------------------------------------------------------------------------
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:

@@ -21,9 +21,10 @@ import threading
 import time
 
 from auv_fault_recovery import conversions
+from auv_fault_recovery.campaign.plan_library_file import PlanRecord, save_plan_library
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.feedback import ReallocationFeedback
-from auv_fault_recovery.core.rollout import initial_state
+from auv_fault_recovery.core.rollout import initial_state, RolloutSetup
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry, Path
@@ -405,3 +406,23 @@ def test_a_second_failure_replans_and_an_unsteerable_one_fails_safe(probe, recov
     count = len(setpoints.snapshot())
     assert setpoints.wait_for_count(count + 3, 10.0)
     assert all(np.all(np.array(m.data) == 0.0) for m in setpoints.snapshot()[count:])
+
+
+def test_a_plan_library_file_warm_starts_and_a_bad_one_is_reported(tmp_path, ros_context):
+    setup = RolloutSetup(VEHICLE, FaultState.with_dead(5, [0]),
+                         tuple(initial_state(VEHICLE, position=(0.0, 0.0, 5.0))), (3.0, 0.0))
+    good = save_plan_library(tmp_path / 'plans.json', [
+        PlanRecord.from_setup(setup, np.full(setup.parameter_count, 0.1), source='test')],
+        vehicle=VEHICLE.name)
+    bad = tmp_path / 'broken.json'
+    bad.write_text('{"format": "something else"}')
+    for path, expected in ((good, 1), (bad, 0)):
+        node = RecoveryNode(context=ros_context, parameter_overrides=[
+            Parameter('plan_library_file', value=str(path))])
+        try:
+            found = node._executive.library.lookup(setup)
+            assert len(found) == expected
+            if expected:
+                np.testing.assert_array_equal(found[0], np.full(setup.parameter_count, 0.1))
+        finally:
+            node.destroy_node()

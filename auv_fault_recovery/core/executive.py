@@ -324,6 +324,11 @@ class RecoveryExecutive:
         return self._active
 
     @property
+    def library(self) -> PlanLibrary:
+        """Return the plans kept for warm starts (the node loads a plan library file in)."""
+        return self._library
+
+    @property
     def faults(self) -> FaultState:
         """Return the fault set the executive acts on."""
         return self._faults

@@ -85,6 +85,9 @@ PARAMETERS: dict[str, tuple] = {
     'warm_start': (True, 'Seed the search with the running plan (shifted) and with earlier '
                    'plans for the same fault and a similar relative goal.', None, False),
     'plan_library_size': (50, 'Plans kept for warm starts; 0 = none.', (0, 10000), True),
+    'plan_library_file': ('', 'Plan library file written by recovery_campaign --export-plans, '
+                          'loaded at start-up to warm-start first plans; empty = none.', None,
+                          True),
     'control_rate_hz': (20.0, 'Rate of thruster_setpoints while holding or executing; twice '
                         'the plan step rate at dt = 0.1 s, so a step starts within 50 ms.',
                         (1.0, 1000.0), True),
