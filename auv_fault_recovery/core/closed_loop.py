@@ -43,8 +43,9 @@ re-allocation baseline), and the executive with one strategy forced and no repla
 'reallocation' (feedback.ReallocationFeedback), 'tracking' (the best DE plan tracked by
 feedback), 'top1' (the DE policy best in the noiseless model, open loop), 'paper' (the
 covariance-selected policy, open loop: the paper's method), 'mpc' (the NMPC peer, core/mpc.py,
-re-solving every 0.5 s from the odometry, deterministic: iteration-bounded solves); and
-'recovery' (the node's defaults: the portfolio's robustness selection, replanning).
+re-solving every 0.5 s from the odometry, deterministic: iteration-bounded solves);
+'recovery' (the node's defaults: the portfolio's robustness selection, replanning); and
+'first_plan' (the recovery's first selection flown to its end, no replan).
 """
 
 from dataclasses import dataclass, replace
@@ -63,7 +64,8 @@ import numpy as np
 
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
 STARTS = ('rest', 'cruising')
-METHODS = ('none', 'pinv', 'reallocation', 'tracking', 'top1', 'paper', 'recovery', 'mpc')
+METHODS = ('none', 'pinv', 'reallocation', 'tracking', 'top1', 'paper', 'recovery', 'mpc',
+           'first_plan')
 START_POSITION = (0.0, 0.0, 5.0)
 CRUISE_S = 4.5             # the demo's fault time: 3 m short of a goal 5 m ahead
 NEAR_M = 0.2               # the predecessors' success radius
@@ -80,6 +82,7 @@ METHOD_PARAMETERS = {
     'paper': {'strategy': 'paper', **NO_REPLANS},
     'recovery': {},
     'mpc': {'strategy': 'mpc', **NO_REPLANS},
+    'first_plan': dict(NO_REPLANS),
 }
 
 
