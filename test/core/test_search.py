@@ -252,3 +252,35 @@ def test_result_quality_matches_scipy_at_equal_evaluations(function, half_width)
         theirs.append(reference.fun)
         assert result.evaluations == population_factor * dimension * (generations + 1)
     assert np.median(ours) <= 1.5 * np.median(theirs) + 1e-6
+
+
+@pytest.mark.parametrize('bounds', [
+    [[0.0, 1.0, 2.0]], [0.0, 1.0], [[0.0, 1.0], [1.0, 1.0]], [[0.0, 1.0], [2.0, 1.0]]])
+def test_bad_bounds_are_rejected(bounds) -> None:
+    with pytest.raises(ValueError, match='bounds'):
+        differential_evolution(sphere, np.array(bounds), SearchSettings(max_generations=1))
+
+
+def test_the_first_population_is_uniform_within_the_bounds() -> None:
+    bounds = np.array([[-0.5, 0.5], [2.0, 4.0], [-3.0, -1.0]])
+    calls = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return sphere(x)
+
+    differential_evolution(objective, bounds, SearchSettings(
+        islands=4, population_factor=100, max_generations=1, seed=3))
+    first = calls[0]
+    assert np.all(first >= bounds[:, 0]) and np.all(first <= bounds[:, 1])
+    # 1200 uniform draws per parameter: mean within 0.1 of the middle of each range (about
+    # 3.5 standard errors for the widest, 2 wide: 2 / sqrt(12 x 1200) = 0.017).
+    np.testing.assert_allclose(first.mean(axis=0), bounds.mean(axis=1), atol=0.1)
+    assert np.all(np.ptp(first, axis=0) > 0.9 * (bounds[:, 1] - bounds[:, 0]))
+
+
+def test_an_island_has_at_least_four_members_for_de_rand_1() -> None:
+    settings = SearchSettings(population_factor=1.0)
+    assert settings.island_size(2) == 4
+    assert settings.island_size(16) == 16
+    assert SearchSettings(population_factor=0.5).island_size(9) == 4
