@@ -44,20 +44,20 @@ import importlib
 import os
 import signal
 import sys
-import threading
 from typing import Callable, TYPE_CHECKING
 
 if TYPE_CHECKING:
     from rclpy.node import Node
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_stop = threading.Event()
-_starting = threading.Event()    # set until rclpy.init: nothing to shut down yet
+# Plain flags, no threading.Event: a second signal can run its handler inside the first one's,
+# and Event.set() would then wait forever on the lock the first one holds.
+_flags = {'stop': False, 'starting': False}   # starting: until rclpy.init, nothing to release
 
 
 def _on_stop_signal(signum: int, frame) -> None:
-    _stop.set()
-    if _starting.is_set():
+    _flags['stop'] = True
+    if _flags['starting']:
         # Still importing (the recovery node's imports took over 10 s on a loaded machine, and
         # launch kills at 10 s): no context, no node, nothing to release; exit 0 at once.
         sys.stdout.flush()
@@ -67,7 +67,7 @@ def _on_stop_signal(signum: int, frame) -> None:
 
 def stop_requested() -> bool:
     """Return True once SIGINT or SIGTERM arrived (after install_signal_handlers)."""
-    return _stop.is_set()
+    return _flags['stop']
 
 
 def install_signal_handlers() -> None:
@@ -76,8 +76,8 @@ def install_signal_handlers() -> None:
 
     Until spin_node calls rclpy.init, a stop signal ends the process at once with code 0.
     """
-    if not _stop.is_set():
-        _starting.set()
+    if not _flags['stop']:
+        _flags['starting'] = True
     for signum in STOP_SIGNALS:
         signal.signal(signum, _on_stop_signal)
 
@@ -104,7 +104,7 @@ def spin_node(make_node: Callable[[], 'Node'], args: list[str] | None = None,
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args)
-    _starting.clear()
+    _flags['starting'] = False
     node = None
     try:
         if stop_requested():
