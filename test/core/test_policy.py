@@ -18,7 +18,8 @@ import math
 
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.policy import FourierBasis
-from auv_fault_recovery.core.rollout import batched_rollout, reference_rollout
+from auv_fault_recovery.core.rollout import batched_rollout, depth_hold_command, \
+    reference_rollout
 from auv_fault_recovery.core.rollout import ROLE_DEPTH_HOLD, ROLE_DRIVEN, ROLE_IDLE
 import numpy as np
 import pytest
@@ -141,6 +142,10 @@ def test_commands_are_clipped_at_the_thruster_limits(surge_failure) -> None:
         lo, hi = vehicle.command_min[j], vehicle.command_max[j]
         np.testing.assert_allclose(applied, np.clip(raw[:, :, column], lo, hi), atol=1e-12)
         assert applied.min() == lo and applied.max() == hi      # the limits are reached
-    # The vertical thrusters hold depth within their limits too.
+    # The vertical thrusters fly the depth hold of each step's state, clipped (a bound of the
+    # applied commands alone would hold by the saturation, whatever they fly).
     for j in (HEAVE_BOW, HEAVE_STERN):
-        assert np.all(np.abs(result.commands[:, :, j]) <= 1.0)
+        expected = [[np.clip(depth_hold_command(surge_failure, result.states[s, k], j),
+                             vehicle.command_min[j], vehicle.command_max[j])
+                     for k in range(0, surge_failure.steps, 50)] for s in range(len(thetas))]
+        np.testing.assert_allclose(result.commands[:, ::50, j], expected, atol=1e-9)
