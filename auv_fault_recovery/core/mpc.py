@@ -913,14 +913,15 @@ def mpc_noisy_rollouts(controller: NmpcController, setup, noise: np.ndarray | No
     run at once in the batched feedback kernel: 0.5 to 1 s of CPU, the cold solve included.
     Against the NMPC itself on the same noise (bench_mpc.py --proxy: 10 runs of 60 s at
     sigma = 0.05 from rest; surge_port dead to (3, 0) and (-2, 4) m, surge_starboard dead to
-    (0, 3) m): final error mean 0.4 mm against 1.2 to 1.3 mm, p95 0.8 against 2.1 to 2.3 mm,
-    C (product of diag Q) 1.6e-14 to 1.8e-14 against 0.95e-12 to 1.02e-12 m^4: the proxy's
-    feedback holds the goal tighter than the NMPC's weights do, so it flatters the spread; mean
-    time to 2 cm 7.5 against 7.1 s, 24.7 against 19.2 s and 18.1 against 14.3 s: slower where
-    the goal lies beyond the first 15 s horizon (the re-allocation law, not the NMPC, finishes
-    the approach), so it penalises R = E[d] + E[t] by 0.4 to 5.5 s. Both are orders of
-    magnitude inside the open-loop policies' figures (0.1 to 0.3 m, C ~ 1e-4 m^4 in the
-    README), so the proxy ranks the NMPC where its own runs would against them.
+    (0, 3) m, surge_port at 50 % to (3, 0) m): final error mean 0.4 mm against 1.2 to 1.3 mm,
+    p95 0.8 to 1.0 against 2.1 to 2.3 mm, C (product of diag Q) 1.6e-14 to 2.4e-14 against
+    0.95e-12 to 1.26e-12 m^4: the proxy's feedback holds the goal tighter than the NMPC's
+    weights do, so it flatters the spread; mean time to 2 cm 7.5 against 7.1 s, 24.7 against
+    19.2 s, 18.1 against 14.3 s and 6.5 against 7.6 s: slower where the goal lies beyond the
+    first 15 s horizon (the re-allocation law, not the NMPC, finishes the approach), so R =
+    E[d] + E[t] is off by -1.1 to +5.5 s. Both are orders of magnitude inside the open-loop
+    policies' figures (0.1 to 0.3 m, C ~ 1e-4 m^4 in the README), so the proxy ranks the NMPC
+    where its own runs would against them.
     """
     from auv_fault_recovery.core import feedback
     if setup.vehicle is not controller.vehicle and setup.vehicle != controller.vehicle:
