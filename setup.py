@@ -40,9 +40,11 @@ setup(
     python_requires='>=3.11',
     entry_points={
         'console_scripts': [
-            'fault_monitor_node = auv_fault_recovery.fault_monitor_node:main',
-            'recovery_node = auv_fault_recovery.recovery_node:main',
-            'mock_vehicle_node = auv_fault_recovery.mock_vehicle_node:main',
+            # node_main's entry functions install the signal handlers before the heavy
+            # imports, so a Ctrl-C during start-up exits 0 (test_signals.py).
+            'fault_monitor_node = auv_fault_recovery.node_main:fault_monitor_node',
+            'recovery_node = auv_fault_recovery.node_main:recovery_node',
+            'mock_vehicle_node = auv_fault_recovery.node_main:mock_vehicle_node',
             'recovery_demo = auv_fault_recovery.demo:main',
             'recovery_campaign = auv_fault_recovery.campaign.cli:main',
         ],

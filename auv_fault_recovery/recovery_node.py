@@ -54,6 +54,11 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMANDS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_WINDOW_S = 3.0     # wall seconds of (wall, node clock) samples for the clock rate
+# Plausibility bounds of the inputs (finite but absurd values are rejected like malformed
+# ones: a goal 1e308 m away once kept the planner busy for a minute, test_fuzz_nodes.py).
+MAX_COORDINATE_M = 1e4        # the mock vehicle's goal bound
+MAX_SPEED = 10.0              # m/s; the Girona 500's top speed is 0.7 m/s
+MAX_RATE = 10.0               # rad/s
 
 
 def _descriptor(name: str, default: Any, description: str, bounds, read_only: bool):
@@ -152,6 +157,12 @@ class RecoveryNode(Node):
         except ValueError as error:
             self.get_logger().error(f'ignoring odometry: {error}', throttle_duration_sec=2.0)
             return
+        if np.any(np.abs(position) > MAX_COORDINATE_M) or \
+                np.any(np.abs(velocity[:3]) > MAX_SPEED) or \
+                np.any(np.abs(velocity[3:]) > MAX_RATE):
+            self.get_logger().error('ignoring odometry: position, velocity or rate out of the '
+                                    'plausible range', throttle_duration_sec=2.0)
+            return
         state = np.concatenate([position, quaternion, velocity, np.zeros(self._n)])
         now, wall = self._now_s(), time.monotonic()
         with self._lock:
@@ -167,6 +178,10 @@ class RecoveryNode(Node):
             goal = conversions.goal_from_msg(msg)
         except ValueError as error:
             self.get_logger().error(f'ignoring goal: {error}', throttle_duration_sec=2.0)
+            return
+        if np.any(np.abs(goal) > MAX_COORDINATE_M):
+            self.get_logger().error(f'ignoring goal: beyond {MAX_COORDINATE_M:g} m',
+                                    throttle_duration_sec=2.0)
             return
         with self._lock:
             self._executive.on_goal(self._now_s(), goal)
