@@ -620,8 +620,11 @@ class NmpcController:
         if self.solution is None:
             return None
         index = int(math.floor((t - self.solution.t) / self.settings.interval_s + 1e-9))
-        index = min(max(index, 0), self.settings.intervals - 1)
-        return self.solution.controls[index]
+        if index >= self.settings.intervals:
+            # Every solve since has failed and the kept plan has run out: coast rather than
+            # push on with its last command.
+            return np.zeros(self.model.control_size)
+        return self.solution.controls[max(index, 0)]
 
     def _full_command(self, t: float, state: np.ndarray) -> np.ndarray:
         command = hold_commands(self.vehicle, self.faults, state, self.z_ref)

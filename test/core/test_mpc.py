@@ -147,6 +147,8 @@ def test_a_solve_over_budget_keeps_the_shifted_previous_solution(vehicle) -> Non
     # The command is the kept solution's, shifted: its second interval at t = 1 s.
     command = controller.command(1.5, moved)
     np.testing.assert_array_equal(command[[SURGE_STARBOARD, SWAY]], kept.controls[1])
+    # Once the kept plan has run out (every solve failing), zero horizontal thrust.
+    assert np.all(controller.predicted_commands(settings.horizon_s, 0.1, 1.0) == 0.0)
 
 
 def test_wall_clock_budget_in_the_node_mode(vehicle) -> None:
