@@ -179,6 +179,8 @@ class FlightResult:
     compute_s: float           # wall time of the plan computations
     error: str = ''
     first_plan_error_m: float = math.nan   # the first plan's predicted (noiseless) end error
+    # (setup, theta, predicted final error) of each first plan, when asked (record_plans).
+    plans: tuple = ()
 
     def as_row(self) -> dict:
         """Return a flat, CSV-friendly dict."""
@@ -221,18 +223,19 @@ def method_values(method: str, overrides: dict | None = None) -> dict:
 
 
 def fly_method(scenario: FlightScenario, method: str, overrides: dict | None = None,
-               vehicle: VehicleConfig | None = None) -> FlightResult:
+               vehicle: VehicleConfig | None = None, record_plans: bool = False) -> FlightResult:
     """
     Fly one scenario with one method; see the module docstring.
 
     overrides: recovery-node parameter values (recovery_parameters.PARAMETERS names).
-    fly_trajectory() also returns the true trajectory.
+    record_plans: keep each first plan in the result (campaigns export them as a plan
+    library). fly_trajectory() also returns the true trajectory.
     """
-    return fly_trajectory(scenario, method, overrides, vehicle)[0]
+    return fly_trajectory(scenario, method, overrides, vehicle, record_plans)[0]
 
 
 def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None = None,
-                   vehicle: VehicleConfig | None = None) -> tuple:
+                   vehicle: VehicleConfig | None = None, record_plans: bool = False) -> tuple:
     """Fly one scenario; return (FlightResult, times (N,), true states (N, state size))."""
     values = method_values(method, overrides)
     model = vehicle or load_default_vehicle()
@@ -274,6 +277,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
     times, states = [0.0], [state]
     compute_s = 0.0
     first_plan_error = math.nan
+    plans: list = []
     time_to_near = math.inf
     steps = int(round(end_s / dt))
     informed = False
@@ -309,6 +313,8 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                 compute_s += time.perf_counter() - started
                 if plan is not None and request.kind == 'plan':
                     first_plan_error = plan.predicted_final_error
+                    if record_plans:
+                        plans.append((plan.setup, plan.theta, plan.predicted_final_error))
                 executive.on_plan_result(t, request, plan, failure)
             executive.take_events()
             command = np.zeros(n) if tick is None else tick
@@ -334,5 +340,5 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                           time_to_near_s=time_to_near, reached=final_error <= NEAR_M,
                           feasible=feasible, replans=replans, strategy=strategy,
                           compute_s=compute_s, error=error,
-                          first_plan_error_m=first_plan_error)
+                          first_plan_error_m=first_plan_error, plans=tuple(plans))
     return result, np.array(times), np.array(states)
