@@ -357,7 +357,8 @@ def test_replans_when_the_vehicle_leaves_the_predicted_path(probe, start_node) -
 
 def test_a_plan_predicted_to_miss_the_goal_is_refined_while_it_flies(probe, start_node) -> None:
     start_node('recovery_node', *QUICK, '-p', 'replan_end_error_m:=0.01', '-p',
-               'horizon_s:=30.0', '-p', 'max_generations:=3', '-p', 'strategy:=paper')
+               'horizon_s:=30.0', '-p', 'max_generations:=3', '-p', 'strategy:=paper', '-p',
+               'refine:=false', '-p', 'feedback_seed:=false')   # DE alone, far from done
     assert probe.wait_for_node_ready('recovery_node', 30.0)
     status = probe.subscribe('recovery/status', String, LATCHED)
     plans = probe.subscribe('recovery/plan', String, LATCHED)

@@ -112,7 +112,8 @@ class ExecutiveSettings:
             search=search, top_n=v['n_top'], min_separation_m=v['min_separation_m'],
             noise_runs=v['noise_runs'], noise_std=v['noise_std'], noise_seed=v['seed'],
             alpha=v['alpha'], covariance_metric=v['covariance_metric'], near_m=v['near_m'],
-            threads=v['threads'])
+            threads=v['threads'], refine=bool(v['refine']),
+            feedback_seed=bool(v['feedback_seed']))
         setup_args = (('horizon', v['horizon_s']), ('dt', v['dt_s']),
                       ('velocity_weight', v['velocity_weight']),
                       ('tolerance', v['tolerance_m']), ('basis_order', v['fourier_order']))

@@ -59,6 +59,10 @@ PARAMETERS: dict[str, tuple] = {
     'max_generations': (600, 'DE generation budget.', (1, 1000000), False),
     'deadline_s': (0.8, 'Wall-clock budget of the search; the best so far is used.',
                    (0.05, 600.0), False),
+    'refine': (True, 'Polish the distinct DE candidates by Levenberg-Marquardt (core/refine.py) '
+               'in the last 30 % of deadline_s; false: the paper\'s DE alone.', None, False),
+    'feedback_seed': (True, 'Seed the search with the re-allocation law flown in the model '
+                      '(core/seeding.py); false: random initial populations.', None, False),
     'start_margin_s': (0.2, 'Wall time added to deadline_s before the plan starts (the '
                        'robustness runs and publishing).', (0.0, 60.0), False),
     'min_separation_m': (0.1, 'Candidates must differ by this much somewhere on their path.',
