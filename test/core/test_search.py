@@ -14,6 +14,7 @@
 
 """Differential evolution: optimum, determinism, anytime budget, and scipy parity."""
 
+import itertools
 import math
 import threading
 
@@ -284,3 +285,25 @@ def test_an_island_has_at_least_four_members_for_de_rand_1() -> None:
     assert settings.island_size(2) == 4
     assert settings.island_size(16) == 16
     assert SearchSettings(population_factor=0.5).island_size(9) == 4
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_the_three_partners_are_the_other_members_of_the_island(seed: int) -> None:
+    # DE/rand/1: r1, r2, r3 distinct and not the member itself. In an island of four (the
+    # minimum) they are the other three, so at CR = 1, F = 0.8 every trial is
+    # p[r1] + 0.8 (p[r2] - p[r3]) for an ordering of the others (bounds wide: no redraw).
+    members = np.random.default_rng(seed).uniform(-1.0, 1.0, (4, 3))
+    calls = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return sphere(x)
+
+    differential_evolution(objective, np.array([[-10.0, 10.0]] * 3), SearchSettings(
+        islands=1, population_factor=1.0, mutation=(0.8, 0.8), crossover=1.0,
+        max_generations=1, warm_share=0.0, seed=seed), initial=members)
+    np.testing.assert_array_equal(calls[0], members)
+    for i, trial in enumerate(calls[1]):
+        others = [j for j in range(4) if j != i]
+        assert any(np.allclose(trial, members[a] + 0.8 * (members[b] - members[c]))
+                   for a, b, c in itertools.permutations(others)), i
