@@ -14,13 +14,16 @@
 
 """The package is installed where ROS tools look: ament index, share files, console scripts."""
 
+import importlib.metadata
+import os
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
 import pytest
 from repo_paths import console_script
 
-SCRIPTS = ['mock_vehicle_node', 'fault_monitor_node', 'recovery_node', 'recovery_demo']
+SCRIPTS = ['mock_vehicle_node', 'fault_monitor_node', 'recovery_node', 'recovery_demo',
+           'recovery_campaign']
 
 
 def test_share_directory() -> None:
@@ -31,4 +34,8 @@ def test_share_directory() -> None:
 
 @pytest.mark.parametrize('name', SCRIPTS)
 def test_console_script(name: str) -> None:
-    assert console_script(name).is_file()
+    # Installed executable, and its entry point resolves to a callable of this package.
+    assert os.access(console_script(name), os.X_OK)
+    [entry] = [e for e in importlib.metadata.entry_points(group='console_scripts')
+               if e.name == name]
+    assert entry.value.startswith('auv_fault_recovery.') and callable(entry.load())
