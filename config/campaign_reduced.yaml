@@ -8,7 +8,7 @@
 # longer, drop a condition-independent axis here, not a scenario class.
 description: "Reduced #10 matrix for make bench"
 flight: auv_fault_recovery.core.closed_loop:fly_method
-methods: all
+methods: [none, reallocation, top1, paper, recovery, mpc]    # the issue's methods and the NMPC peer
 faults:
   - {type: dead}
   - {type: partial, value: 0.5}
