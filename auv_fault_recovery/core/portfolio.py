@@ -134,34 +134,31 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
     labels, kind_of, ranks, specs = [], [], [], []
     states, commands, finals, times, costs = [], [], [], [], []
 
+    def add(entries: list, clean, noisy) -> None:
+        """Append candidates (label, kind, policy rank, spec) with their runs, in order."""
+        for label, kind, rank, spec in entries:
+            labels.append(label)
+            kind_of.append(kind)
+            ranks.append(rank)
+            specs.append(spec)
+        states.append(clean.states)
+        commands.append(clean.commands)
+        finals.append(noisy.final_state[:, :2].reshape(len(entries), runs, 2))
+        times.append(noisy.time_to_target.reshape(len(entries), runs))
+        costs.append(clean.cost)
+
     recorded = batched_rollout(setup, thetas, record=True)
     if 'open_loop' in kinds:
         noisy = batched_rollout(setup, np.repeat(thetas, runs, axis=0),
                                 np.tile(noise, (count, 1, 1)),
                                 perturbation=None if draws is None else draws.tile(count))
-        for p in range(count):
-            labels.append(f'policy {p + 1}')
-            kind_of.append('open_loop')
-            ranks.append(p + 1)
-            specs.append(None)
-        states.append(recorded.states)
-        commands.append(recorded.commands)
-        finals.append(noisy.final_state[:, :2].reshape(count, runs, 2))
-        times.append(noisy.time_to_target.reshape(count, runs))
-        costs.append(recorded.cost)
+        add([(f'policy {p + 1}', 'open_loop', p + 1, None) for p in range(count)], recorded,
+            noisy)
     if 'reallocation' in kinds:
         spec = FeedbackSpec('reallocation', (*setup.target, goal_z), goal_z, gains)
         clean = batched_feedback_rollout(setup, spec, record=True)
         noisy = batched_feedback_rollout(setup, spec, noise, perturbation=draws)
-        labels.append('reallocation')
-        kind_of.append('reallocation')
-        ranks.append(0)
-        specs.append(spec)
-        states.append(clean.states)
-        commands.append(clean.commands)
-        finals.append(noisy.final_state[None, :, :2])
-        times.append(noisy.time_to_target[None])
-        costs.append(clean.cost)
+        add([('reallocation', 'reallocation', 0, spec)], clean, noisy)
     if 'tracking' in kinds:
         batch = FeedbackSpec('tracking', (*setup.target, goal_z), goal_z, gains,
                              reference_states=recorded.states, feedforward=recorded.commands,
@@ -174,17 +171,9 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
         noisy = batched_feedback_rollout(
             setup, repeated, np.tile(noise, (count, 1, 1)),
             perturbation=None if draws is None else draws.tile(count))
-        for p in range(count):
-            labels.append(f'tracking {p + 1}')
-            kind_of.append('tracking')
-            ranks.append(p + 1)
-            specs.append(tracking_spec(recorded.states[p], recorded.commands[p], setup, goal_z,
-                                       gains))
-        states.append(clean.states)
-        commands.append(clean.commands)
-        finals.append(noisy.final_state[:, :2].reshape(count, runs, 2))
-        times.append(noisy.time_to_target.reshape(count, runs))
-        costs.append(clean.cost)
+        add([(f'tracking {p + 1}', 'tracking', p + 1,
+              tracking_spec(recorded.states[p], recorded.commands[p], setup, goal_z, gains))
+             for p in range(count)], clean, noisy)
     if 'mpc' in kinds:
         # Its own closed-loop noisy runs do not fit the budget (8.5 s of CPU a run): the
         # proxy of mpc.mpc_noisy_rollouts, its first solve's prediction tracked by feedback.
@@ -196,15 +185,7 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
         clean = batched_feedback_rollout(setup, TrackingFeedback(
             setup.vehicle, setup.faults, reference, feedforward, setup.dt,
             tuple(controller.goal), goal_z, gains), record=True)
-        labels.append('mpc')
-        kind_of.append('mpc')
-        ranks.append(0)
-        specs.append(spec)
-        states.append(clean.states)
-        commands.append(clean.commands)
-        finals.append(noisy.final_state[None, :, :2])
-        times.append(noisy.time_to_target[None])
-        costs.append(clean.cost)
+        add([('mpc', 'mpc', 0, spec)], clean, noisy)
     if not labels:
         raise ValueError(f'kinds must name at least one of {ALL_KINDS}, got {kinds!r}')
     predicted = np.concatenate(states)
