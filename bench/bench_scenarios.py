@@ -25,8 +25,11 @@ to --output; the run starts afresh unless --resume.
 
 BENCH lines, over the scenarios the flight marks feasible (the infeasible are counted apart,
 `scenarios_infeasible`; scenarios that raised are counted in `scenarios_raised`):
-  scenarios_success_<method>: share of runs ending within 0.2 m of the goal;
-  scenarios_final_error_p95_m_<method>;
+  scenarios_success_<method>: share of runs ending within 0.2 m of the goal
+    (scenarios_success_none, _reallocation, _top1, _paper, _recovery, _mpc: the
+    scenarios_success_recovery line is the target's);
+  scenarios_final_error_p95_m_<method> (scenarios_final_error_p95_m_recovery,
+    scenarios_final_error_p95_m_mpc, ...);
   scenarios_worst_class_margin: min over classes (fault type x start x condition) of
     success(recovery) - max(success of reallocation, top1, paper);
   scenarios_count: feasible scenarios (grid points x seeds) run;
