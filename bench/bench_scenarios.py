@@ -26,8 +26,8 @@ to --output; the run starts afresh unless --resume.
 BENCH lines, over the scenarios the flight marks feasible (the infeasible are counted apart,
 `scenarios_infeasible`; scenarios that raised are counted in `scenarios_raised`):
   scenarios_success_<method>: share of runs ending within 0.2 m of the goal
-    (scenarios_success_none, _reallocation, _top1, _paper, _recovery, _mpc: the
-    scenarios_success_recovery line is the target's);
+    (scenarios_success_none, scenarios_success_reallocation, scenarios_success_top1,
+    scenarios_success_paper, scenarios_success_recovery, scenarios_success_mpc);
   scenarios_final_error_p95_m_<method> (scenarios_final_error_p95_m_recovery,
     scenarios_final_error_p95_m_mpc, ...);
   scenarios_worst_class_margin: min over classes (fault type x start x condition) of
