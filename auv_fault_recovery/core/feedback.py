@@ -663,32 +663,9 @@ def feedback_reference_rollout(setup, controller, noise: np.ndarray | None = Non
         noise = np.asarray(noise, dtype=float)
         if noise.shape != (steps, n):
             raise ValueError(f'noise: expected ({steps}, {n}), got {noise.shape}')
-    vehicle, current = rollout.run_model(setup, perturbation)
     controller.reset()
-    target = np.array(setup.target)
-    state = np.array(setup.start)
-    states = [state]
-    applied = []
-    cost = 0.0
-    time_to_target = math.inf
-    for k in range(steps):
-        distance = float(np.linalg.norm(state[:2] - target))
-        if distance <= setup.tolerance and math.isinf(time_to_target):
-            time_to_target = k * setup.dt
-        cost += distance * setup.dt
-        command = controller.command(k * setup.dt, state)
-        if noise is not None:
-            command = command + noise[k]
-        applied.append(rollout.saturate(setup.vehicle, setup.faults, command))
-        state = rollout.simulate_step(vehicle, setup.faults, state, command, setup.dt, current)
-        states.append(state)
-    if np.linalg.norm(state[:2] - target) <= setup.tolerance and math.isinf(time_to_target):
-        time_to_target = steps * setup.dt
-    cost += setup.velocity_weight * float(np.linalg.norm(
-        rollout.horizontal_velocity(state) - np.array(setup.target_velocity)))
-    return rollout.RolloutResult(cost=np.float64(cost), time_to_target=np.float64(time_to_target),
-                                 final_state=state, states=np.array(states),
-                                 commands=np.array(applied))
+    return rollout.loop_rollout(setup, lambda k, state: controller.command(k * setup.dt, state),
+                                noise, perturbation)
 
 
 def batched_feedback_rollout(setup, spec, noise: np.ndarray | None = None, perturbation=None,

@@ -177,10 +177,31 @@ def reference_rollout(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray 
         the run flies run_model(setup, perturbation), in setup.current plus its current.
     """
     theta = np.asarray(theta, dtype=float).reshape(len(setup.driven), setup.basis.size)
-    vehicle, current = run_model(setup, perturbation)
     n = setup.vehicle.thruster_count
-    steps = setup.steps
     features = setup.features()
+
+    def policy(k: int, state: np.ndarray) -> np.ndarray:
+        command = np.zeros(n)
+        for j in range(n):
+            if setup.roles[j] == ROLE_DRIVEN:
+                command[j] = theta[setup.driven.index(j)] @ features[k]
+            elif setup.roles[j] == ROLE_DEPTH_HOLD:
+                command[j] = depth_hold_command(setup, state, j)
+        return command
+
+    return loop_rollout(setup, policy, noise, perturbation)
+
+
+def loop_rollout(setup: RolloutSetup, command_at, noise: np.ndarray | None = None,
+                 perturbation: ModelPerturbation | None = None) -> RolloutResult:
+    """
+    Fly one run with a plain loop, step k commanded by command_at(k, state): the oracles' loop.
+
+    Open-loop policies (reference_rollout) and feedback laws (feedback.py) share it, so the
+    eq. (2) cost, the time to target and the recording are one piece of code.
+    """
+    vehicle, current = run_model(setup, perturbation)
+    steps = setup.steps
     target = np.array(setup.target)
     state = np.array(setup.start)
     states = [state]
@@ -192,12 +213,7 @@ def reference_rollout(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray 
         if distance <= setup.tolerance and math.isinf(time_to_target):
             time_to_target = k * setup.dt
         cost += distance * setup.dt
-        command = np.zeros(n)
-        for j in range(n):
-            if setup.roles[j] == ROLE_DRIVEN:
-                command[j] = theta[setup.driven.index(j)] @ features[k]
-            elif setup.roles[j] == ROLE_DEPTH_HOLD:
-                command[j] = depth_hold_command(setup, state, j)
+        command = command_at(k, state)
         if noise is not None:
             command = command + noise[k]
         applied.append(saturate(vehicle, setup.faults, command))
