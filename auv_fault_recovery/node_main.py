@@ -87,9 +87,10 @@ def _start_shutdown_watchdog() -> None:
     """
     Exit 0 if the orderly shutdown has not ended SHUTDOWN_GRACE_S after a stop signal.
 
-    A backstop, not the mechanism: in about one of 40 test runs on a loaded machine a node
-    stopped by SIGINT had not exited 15 s later (test_fault_monitor_node), and under launch
-    a hung node would be killed at 10 s anyway. The thread polls the plain flag (it takes no
+    A backstop, not the mechanism: twice in this package's test runs of 16 December 2026 (a
+    loaded machine, then a fresh-clone CI run) a fault monitor stopped by SIGINT had not
+    exited 15 s later (test_fault_monitor_node; cause not found), and under launch a hung
+    node would be killed at 10 s anyway. The thread polls the plain flag (it takes no
     lock a signal handler could hold) and says why it ends the process.
     """
     import threading
