@@ -59,6 +59,7 @@ from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.recovery_parameters import with_overrides
 from auv_fault_recovery.core.rollout import horizontal_rank, initial_state, simulate_step
+from auv_fault_recovery.core.uncertainty import perturbed_vehicle
 from auv_fault_recovery.core.vehicle import load_default_vehicle, VehicleConfig
 import numpy as np
 
@@ -191,17 +192,6 @@ class FlightResult:
                 'first_plan_error_m': self.first_plan_error_m}
 
 
-def truth_vehicle(vehicle: VehicleConfig, damping_scale: float,
-                  thrust_scale: float) -> VehicleConfig:
-    """Return the vehicle with its damping and every thruster's max thrust scaled."""
-    thrusters = tuple(replace(t, max_thrust=t.max_thrust * thrust_scale)
-                      for t in vehicle.thrusters)
-    return replace(vehicle, thrusters=thrusters,
-                   linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
-                   quadratic_damping=tuple(d * damping_scale
-                                           for d in vehicle.quadratic_damping))
-
-
 def measured_state(state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Return the odometry of a state: the mock vehicle's sensor noise, rotors unmeasured."""
     measured = np.array(state)
@@ -243,7 +233,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
     if scenario.fault_thruster >= n:
         raise ValueError(f'fault_thruster {scenario.fault_thruster} is not a thruster of '
                          f'{model.name} ({n} thrusters)')
-    truth = truth_vehicle(model, scenario.damping_scale, scenario.thrust_scale)
+    truth = perturbed_vehicle(model, scenario.damping_scale, scenario.thrust_scale)
     faults = scenario.true_faults(n)
     horizontal = [j for j in model.indices_in_group('horizontal') if faults.controllable()[j]]
     feasible = horizontal_rank(model, horizontal) >= 2
