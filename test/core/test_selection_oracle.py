@@ -118,8 +118,14 @@ def outcomes_of(plan: RecoveryPlan, planner: PlannerSettings) -> dict:
             'target': np.array(setup.target), 'horizon': setup.horizon}
 
 
-def by_hand(outcomes: dict, alpha: float, near_m: float, metric: str = 'product') -> dict:
-    """Return R, C, R^, C^, the eq. (6) scores and the selected index, computed here."""
+def by_hand(outcomes: dict, alpha: float, near_m: float, metric: str = 'product',
+            eligible: np.ndarray | None = None) -> dict:
+    """
+    Return R, C, R^, C^, the eq. (6) scores and the selected index, computed here.
+
+    eligible: the candidates the selection may pick (default: the noiseless run ends within
+    near_m; all, when none does).
+    """
     finals, times = outcomes['finals'], outcomes['times']
     n = len(finals)
     distances = np.sqrt(np.sum((finals - outcomes['target']) ** 2, axis=2))
@@ -135,9 +141,10 @@ def by_hand(outcomes: dict, alpha: float, near_m: float, metric: str = 'product'
     reward_hat = (reward - reward.min()) / (reward.max() - reward.min())
     spread_hat = (spread - spread.min()) / (spread.max() - spread.min())
     score = alpha * reward_hat + (1.0 - alpha) * spread_hat                  # eq. (6)
-    eligible = outcomes['noiseless_errors'] <= near_m
-    if not eligible.any():
-        eligible[:] = True
+    if eligible is None:
+        eligible = outcomes['noiseless_errors'] <= near_m
+        if not eligible.any():
+            eligible[:] = True
     best = min((p for p in range(n) if eligible[p]), key=lambda p: (score[p], p))
     return {'reward': reward, 'covariance': np.array(covariance), 'spread': spread,
             'reward_hat': reward_hat, 'spread_hat': spread_hat, 'score': score,
