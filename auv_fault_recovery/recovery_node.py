@@ -31,6 +31,7 @@ from typing import Any
 from auv_fault_recovery import conversions
 from auv_fault_recovery.campaign.plan_library_file import install_records, load_plan_library
 from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.compiled_step import CompiledStep
 from auv_fault_recovery.core.executive import ActivePlan, choose_strategy, ExecutiveSettings, \
     PlanRequest, RecoveryExecutive, run_request
 from auv_fault_recovery.core.faults import FaultState
@@ -307,7 +308,8 @@ class RecoveryNode(Node):
         Compile (or load from numba's cache) every rollout kernel now, in the main thread.
 
         A tiny recovery computation runs all of them: the open-loop kernel (search, seed,
-        refinement, noisy runs) and the feedback kernel (re-allocation, tracking). Not on the
+        refinement, noisy runs) and the feedback kernel (re-allocation, tracking), and the
+        current estimator's compiled model step (compiled_step). Not on the
         first fault: that would add the compile time to the recovery, and a kernel first
         compiled in a worker thread raced LLVM's global state (an LLVM assertion, seen once).
         """
@@ -318,6 +320,7 @@ class RecoveryNode(Node):
             **self._values, 'max_generations': 2, 'noise_runs': 2, 'n_top': 1,
             'strategy': 'auto', 'portfolio_mpc': False})
         choose_strategy(plan_recovery(setup, settings.planner), settings)
+        CompiledStep(self._vehicle, setup.faults).step(np.array(start), np.zeros(self._n), 0.1)
 
     def destroy_node(self) -> None:
         """Cancel a running search before the node goes."""

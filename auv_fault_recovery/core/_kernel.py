@@ -136,43 +136,28 @@ def _build_rollout(passes_digest: int):
 _rollout = _build_rollout(PASSES_DIGEST)
 
 
-def model_constants(setup: RolloutSetup) -> dict:
+def vehicle_constants(vehicle, faults) -> dict:
     """
-    Return the kernel arguments that depend on the setup only, by the kernels' names.
+    Return the passes' arguments that depend on the vehicle and its faults only, by name.
 
-    features (K, F), roles (n,) int64, param_offset (n,) int64 (-1 where not driven),
-    depth_sign (n,), command_lo, command_hi (n,), stuck (n,) bool, stuck_value (n,),
-    thrust_gain (n,) (fault gain times max thrust, N), lag (float), allocation_t (n, 6) = B^T
-    (row j is thruster_pass's allocation_column), m_rb (36-tuple), added_mass, lin, quad
-    (6-tuples), net_weight (float), moment_arm (3-tuple), kp, kd (floats): the arguments of
-    _kernel_passes.thruster_pass and rigid_body_pass, and of the depth hold.
+    command_lo, command_hi (n,), stuck (n,) bool, stuck_value (n,), thrust_gain (n,) (fault
+    gain times max thrust, N), allocation_t (n, 6) = B^T (row j is thruster_pass's
+    allocation_column), m_rb (36-tuple), added_mass, lin, quad (6-tuples), net_weight (float),
+    moment_arm (3-tuple): the arguments of _kernel_passes.thruster_pass and rigid_body_pass
+    but the rotor lag, which depends on the step (dynamics.rotor_lag_gain).
     """
-    vehicle = setup.vehicle
-    faults = setup.faults
-    n = vehicle.thruster_count
     rigid = vehicle.rigid_body_mass_matrix
     rigid = 0.5 * (rigid + rigid.T)
     if np.any(rigid[:3, :3] != np.diag(np.diag(rigid[:3, :3]))):
         raise ValueError('the kernel needs a diagonal translational mass block M11')
     r_g = np.array(vehicle.center_of_gravity)
     r_b = np.array(vehicle.center_of_buoyancy)
-    offsets = np.full(n, -1, dtype=np.int64)
-    for position, j in enumerate(setup.driven):
-        offsets[j] = position * setup.basis.size
     return {
-        'features': np.ascontiguousarray(setup.features()),
-        'roles': np.array(setup.roles, dtype=np.int64),
-        'param_offset': offsets,
-        # Inverted thrusters fly the depth hold reversed, as in rollout.depth_hold_command.
-        'depth_sign': np.array([
-            math.copysign(1.0, t.direction[2]) * (-1.0 if inverted else 1.0)
-            for t, inverted in zip(vehicle.thrusters, faults.inverted)]),
         'command_lo': np.array(vehicle.command_min),
         'command_hi': np.array(vehicle.command_max),
         'stuck': faults.stuck_mask(),
         'stuck_value': np.nan_to_num(faults.stuck_values()),
         'thrust_gain': faults.thrust_gain() * vehicle.max_thrust,
-        'lag': dynamics.rotor_lag_gain(setup.dt, vehicle.thruster_time_constant),
         'allocation_t': np.ascontiguousarray(vehicle.thruster_allocation.T),
         # M = M_RB + M_A with M_A diagonal (VehicleConfig.added_mass): the kernel scales M_A
         # per run (ModelPerturbation.added_mass_scale), so the two come apart.
@@ -183,6 +168,33 @@ def model_constants(setup: RolloutSetup) -> dict:
         # -g(eta) = [(W - B) k; (W r_g - B r_b) x k]: we pass W - B and W r_g - B r_b.
         'net_weight': vehicle.weight - vehicle.buoyancy,
         'moment_arm': tuple(float(x) for x in vehicle.weight * r_g - vehicle.buoyancy * r_b),
+    }
+
+
+def model_constants(setup: RolloutSetup) -> dict:
+    """
+    Return the kernel arguments that depend on the setup only, by the kernels' names.
+
+    vehicle_constants(setup.vehicle, setup.faults), and: features (K, F), roles (n,) int64,
+    param_offset (n,) int64 (-1 where not driven), depth_sign (n,), lag (float, the rotor lag
+    of setup.dt), kp, kd (floats, the depth hold).
+    """
+    vehicle = setup.vehicle
+    faults = setup.faults
+    n = vehicle.thruster_count
+    offsets = np.full(n, -1, dtype=np.int64)
+    for position, j in enumerate(setup.driven):
+        offsets[j] = position * setup.basis.size
+    return {
+        **vehicle_constants(vehicle, faults),
+        'features': np.ascontiguousarray(setup.features()),
+        'roles': np.array(setup.roles, dtype=np.int64),
+        'param_offset': offsets,
+        # Inverted thrusters fly the depth hold reversed, as in rollout.depth_hold_command.
+        'depth_sign': np.array([
+            math.copysign(1.0, t.direction[2]) * (-1.0 if inverted else 1.0)
+            for t, inverted in zip(vehicle.thrusters, faults.inverted)]),
+        'lag': dynamics.rotor_lag_gain(setup.dt, vehicle.thruster_time_constant),
         'kp': float(vehicle.depth_hold.kp),
         'kd': float(vehicle.depth_hold.kd),
     }

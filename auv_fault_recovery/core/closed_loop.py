@@ -53,12 +53,13 @@ import math
 import time
 
 from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.compiled_step import CompiledStep
 from auv_fault_recovery.core.executive import ExecutiveSettings, RecoveryExecutive, \
     run_request
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.recovery_parameters import with_overrides
-from auv_fault_recovery.core.rollout import horizontal_rank, initial_state, simulate_step
+from auv_fault_recovery.core.rollout import horizontal_rank, initial_state
 from auv_fault_recovery.core.uncertainty import perturbed_vehicle
 from auv_fault_recovery.core.vehicle import load_default_vehicle, VehicleConfig
 import numpy as np
@@ -235,6 +236,8 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                          f'{model.name} ({n} thrusters)')
     truth = perturbed_vehicle(model, scenario.damping_scale, scenario.thrust_scale)
     faults = scenario.true_faults(n)
+    # The truth steps compiled (rollout.simulate_step's twin), rebuilt when its faults change.
+    stepped_faults, truth_step = None, None
     horizontal = [j for j in model.indices_in_group('horizontal') if faults.controllable()[j]]
     feasible = horizontal_rank(model, horizontal) >= 2
     rng = np.random.default_rng(scenario.seed)
@@ -312,7 +315,9 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
             if scenario.command_noise_std > 0.0 else command
         true_faults = FaultState.healthy(n) if t < fault_s - 1e-9 else \
             second_faults if t >= second_s - 1e-9 else faults
-        state = simulate_step(truth, true_faults, state, noisy, dt, current_ned=current)
+        if true_faults != stepped_faults:
+            stepped_faults, truth_step = true_faults, CompiledStep(truth, true_faults)
+        state = truth_step.step(state, noisy, dt, current)
         times.append(t + dt)
         states.append(state)
         if t + dt >= fault_s and math.isinf(time_to_near) and \

@@ -23,12 +23,13 @@ uncertainty. So the filter carries the horizontal body velocity itself beside th
   z = [u, v, c_N, c_E]   (surge and sway speed over ground, m/s; current north and east, m/s)
 
 Prediction (extended Kalman filter): the model's one-step prediction, rollout.simulate_step
-with current_ned = (c_N, c_E, 0), from the previous odometry state with its (u, v) replaced by
-the filter's, under the commands applied since then (every sample's command for its own
-interval, sub-stepped at most `max_step_s`, 0.1 s as the planning model), so irregular
-intervals are integrated as they came. The rotor speeds are not measured: the filter simulates
-them from the commands (saturation, stuck rotors and the first-order lag of simulate_step),
-starting settled at the first command and taking no evidence until that guess has decayed.
+(run compiled: compiled_step.CompiledStep) with current_ned = (c_N, c_E, 0), from the
+previous odometry state with its (u, v) replaced by the filter's, under the commands applied
+since then (every sample's command for its own interval, sub-stepped at most `max_step_s`,
+0.1 s as the planning model), so irregular intervals are integrated as they came. The rotor
+speeds are not measured: the filter simulates them from the commands (saturation, stuck rotors
+and the first-order lag of simulate_step), starting settled at the first command and taking no
+evidence until that guess has decayed.
 F = d z_next / d z by forward differences. The current is a random walk; the velocity takes
 process noise for what the model does not know. Update: the measured (u, v) of the odometry
 twist (base_link_frd, over ground).
@@ -59,8 +60,9 @@ from dataclasses import dataclass
 import math
 
 from auv_fault_recovery.core import dynamics
+from auv_fault_recovery.core.compiled_step import CompiledStep
 from auv_fault_recovery.core.faults import FaultState
-from auv_fault_recovery.core.rollout import saturate, simulate_step
+from auv_fault_recovery.core.rollout import saturate
 from auv_fault_recovery.core.vehicle import VehicleConfig
 import numpy as np
 
@@ -139,6 +141,7 @@ class CurrentEstimator:
             raise ValueError(f'faults: expected a FaultState of {self.vehicle.thruster_count} '
                              'thrusters')
         self.faults = faults
+        self._step = CompiledStep(self.vehicle, faults)
 
     def reset(self) -> None:
         """Forget everything: current back to the prior, no previous sample."""
@@ -182,8 +185,7 @@ class CurrentEstimator:
         for duration, command in segments:
             substeps = max(1, int(math.ceil(duration / self.settings.max_step_s - 1e-9)))
             for _ in range(substeps):
-                x = simulate_step(self.vehicle, self.faults, x, command, duration / substeps,
-                                  current_ned=current)
+                x = self._step.step(x, command, duration / substeps, current)
         return x
 
     def _jacobian(self, z: np.ndarray, state: np.ndarray, rotors: np.ndarray,
@@ -199,15 +201,14 @@ class CurrentEstimator:
         duration = sum(d for d, _ in segments)
         command = sum(d * c for d, c in segments) / duration
 
-        def step(zz: np.ndarray) -> np.ndarray:
-            x, current = self._start(zz, state, rotors)
-            x = simulate_step(self.vehicle, self.faults, x, command, duration,
-                              current_ned=current)
-            return np.array([x[7], x[8], zz[2], zz[3]])
-
-        base = step(z)
         h = self.settings.difference_step
-        return np.stack([(step(z + h * np.eye(4)[i]) - base) / h for i in range(4)], axis=1)
+        # The base point and the four perturbed ones, stepped together.
+        points = z + np.vstack([np.zeros(4), h * np.eye(4)])
+        starts = np.array([self._start(point, state, rotors)[0] for point in points])
+        currents = np.column_stack([points[:, 2], points[:, 3], np.zeros(5)])
+        x = self._step.step(starts, command, duration, currents)
+        after = np.column_stack([x[:, 7], x[:, 8], points[:, 2], points[:, 3]])
+        return ((after[1:] - after[0]) / h).T
 
     def _rotors_after(self, rotors: np.ndarray, segments: list) -> np.ndarray:
         """Return the rotor speeds after the segments (saturation, faults, first-order lag)."""
