@@ -186,6 +186,8 @@ def test_each_fault_kind_isolated_and_estimated(vehicle: VehicleConfig, thruster
     assert all(flagged(state) == {thruster} for _, state in changes)
     if kind != 'stuck':   # a rotor stuck near its command shows only once the command moves
         assert changes[0][0] <= FAULT_START + 0.5
+        # Isolation takes the better of the two scaled models at once, not 'dead' first.
+        assert changes[0][1].kind(thruster) == kind
     final = detector.faults
     assert final.kind(thruster) == kind
     if kind == 'partial':
@@ -289,12 +291,17 @@ def test_low_command_guard_holds_the_evidence(vehicle: VehicleConfig) -> None:
     assert detector.diagnostics()[0].state == 'faulty'
 
 
-def test_a_recovered_thruster_clears_its_fault(vehicle: VehicleConfig) -> None:
-    dead = FaultState.with_dead(N, [4])
+@pytest.mark.parametrize('kind, value', [('dead', None), ('partial', 0.5), ('inverted', None)])
+def test_a_recovered_thruster_clears_its_fault(vehicle: VehicleConfig, kind: str,
+                                               value: float | None) -> None:
+    # The healthy model must beat the published fault with its published value (each kind's
+    # own gain: 0, the efficiency, minus the efficiency).
+    fault = FaultState.healthy(N).with_fault(4, kind=kind, value=value)
     detector = FaultDetector(vehicle)
     changes = run(detector, thruster_data(vehicle, smooth_commands(vehicle, seed=9),
-                                          fault_from(FAULT_START, dead, end=10.0), 15.0))
-    assert [state for _, state in changes] == [dead, FaultState.healthy(N)]
+                                          fault_from(FAULT_START, fault, end=10.0), 15.0))
+    assert [state.kind(4) for _, state in changes] == [kind, 'healthy']
+    assert changes[-1][1] == FaultState.healthy(N)
     cleared_at = changes[1][0]
     assert 10.0 + detector.config.clear_time_s <= cleared_at <= 12.5
     assert detector.diagnostics()[4].state == STATE_HEALTHY
