@@ -20,12 +20,16 @@ several times with different seeds; then the naive baseline: the scalar referenc
 called per candidate from scipy's differential_evolution with updating='immediate' and the
 same total population, timed over a few generations and extrapolated to the generations the
 fast path used. Prints `BENCH recovery_compute_s_p50`, `BENCH recovery_speedup_vs_naive` and
-the time split as the last lines.
+the time split as the last lines. Those run the planner to its generation budget, without a
+wall-clock deadline. The node does not: `recovery_compute_s_p50_node_defaults` is the node's
+recovery computation on its default parameters (the search stopped at deadline_s, the
+refinement, the whole portfolio scored), with the noiseless final error of what it flies.
 """
 
 import argparse
 import time
 
+from auv_fault_recovery.core.executive import choose_strategy, ExecutiveSettings
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
 from auv_fault_recovery.core.rollout import batched_rollout, initial_state, \
@@ -89,6 +93,23 @@ def main() -> None:
           f'{np.median(generations) + 1:.0f} generations: {naive_total:.0f} s')
     print(f'noiseless final error of the selected plan: median {np.median(errors):.3f} m, '
           f'max {np.max(errors):.3f} m over {options.runs} seeds')
+    # The node's way: its default parameters (deadline_s: the search stops at the wall clock
+    # and the refinement takes its share), then the whole portfolio scored (strategy auto:
+    # the open-loop candidates, re-allocation and tracking on the same noisy runs and model
+    # draws), as RecoveryExecutive's plan request runs it in the node's worker thread.
+    node_totals, node_errors = [], []
+    for seed in range(options.runs):
+        node = ExecutiveSettings.from_values({'seed': seed})
+        started = time.perf_counter()
+        flown = choose_strategy(plan_recovery(setup, node.planner), node)
+        node_totals.append(time.perf_counter() - started)
+        node_errors.append(float(np.linalg.norm(flown.predicted_states[-1, :2] -
+                                                np.array(setup.target))))
+        print(f'node defaults, seed {seed}: {node_totals[-1]:.3f} s with the portfolio '
+              f'scored (deadline {node.deadline_s} s), flies {flown.strategy_label}, '
+              f'noiseless final error {node_errors[-1]:.4f} m')
+    print(f'BENCH recovery_compute_s_p50_node_defaults {np.median(node_totals):.3f}')
+    print(f'BENCH recovery_final_error_m_p50_node_defaults {np.median(node_errors):.4f}')
     print(f'BENCH recovery_compute_s_max {np.max(totals):.3f}')
     print(f'BENCH recovery_search_s_p50 {split[0]:.3f}')
     print(f'BENCH recovery_noisy_evaluation_s_p50 {split[1]:.4f}')
