@@ -640,8 +640,10 @@ class RecoveryExecutive:
             moved = self._fault_update_effect(now, active)
             threshold = settings.replan_deviation_m or settings.replan_end_error_m
             if moved > threshold:
-                self._start_replan(now, f'fault estimate moves the end by {moved:.2f} m',
-                                   kind='update')
+                reason = f'fault estimate moves the end by {moved:.2f} m' \
+                    if math.isfinite(moved) else \
+                    'fault estimate: a thruster the plan drives is no longer controllable'
+                self._start_replan(now, reason, kind='update')
                 return
             self._log('info', f'fault estimate moves the end by {moved:.3f} m: no replan')
         if np.linalg.norm(np.array(active.plan.setup.target) - self._goal[:2]) > 1e-6:

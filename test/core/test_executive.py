@@ -269,6 +269,8 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     executive.tick(now + 0.15)
     [update] = executive.take_requests()
     assert update.kind == 'update'
+    assert update.reason == \
+        'fault estimate: a thruster the plan drives is no longer controllable'
     plan, failure = run_request(executive, update, now + 0.2)
     executive.on_plan_result(now + 0.2, update, plan, failure)
     executive.tick(update.start_s)
