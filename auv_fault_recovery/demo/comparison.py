@@ -34,8 +34,10 @@ node's seed), with the fault the demo injected. Each controller computes its com
 onboard model (nominal vehicle, the faults the monitor reported); the physics is the truth.
   (a) no recovery: NominalController with every thruster assumed usable, while the failed one
       gives no thrust (the nominal controller keeps commanding it);
-  (b) re-allocation: NominalController.for_faults, the failed thruster's column removed from the
-      allocation (pseudo-inverse over the remaining thrusters), same guidance and gains;
+  (b) re-allocation: the re-allocation feedback law (core/feedback.ReallocationFeedback, what
+      strategy:=reallocation flies and bench_scenarios' method (b)) over the thrusters the
+      reported faults leave controllable: partial and inverted ones with their gain, a stuck
+      one's wrench compensated (the old pseudo-inverse baseline deadlocked from rest, #10);
   (c) the top-1 DE policy by noiseless cost (candidate rank 1), open loop;
   (d) the covariance-selected policy (the rank the node selected), open loop;
   (e) the recovery as it flew: the mock vehicle's odometry from the plan start to the end of
@@ -60,17 +62,19 @@ import multiprocessing
 from typing import Any, Sequence
 
 from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.feedback import ReallocationFeedback
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS, score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, \
     depth_hold_command, ROLE_DEPTH_HOLD, RolloutSetup, simulate_step
+from auv_fault_recovery.core.uncertainty import perturbed_vehicle
 from auv_fault_recovery.core.vehicle import VehicleConfig
 from auv_fault_recovery.demo.analysis import flown_metrics, recovery_plan
 import numpy as np
 
 METHODS = (
     ('a', 'no_recovery', '(a) no recovery (nominal controller, all thrusters)'),
-    ('b', 'reallocation', '(b) re-allocation (failed column removed)'),
+    ('b', 'reallocation', '(b) re-allocation feedback'),
     ('c', 'de_top1', '(c) DE top-1 by noiseless cost'),
     ('d', 'covariance_selected', '(d) covariance-selected policy'),
     ('e', 'as_flown', '(e) the recovery as flown (n = 1)'),
@@ -86,22 +90,11 @@ def truth_vehicle(vehicle: VehicleConfig, damping_scale: float,
     """
     Return the vehicle the mock vehicle simulates: damping and maximum thrust scaled.
 
-    core.uncertainty.perturbed_vehicle where it exists (the planner's mismatch model), else the
-    same scaling here (mock_vehicle_node.truth_model: linear and quadratic damping times
-    damping_scale, every max_thrust times thrust_scale).
+    core.uncertainty.perturbed_vehicle, the mismatch model of the planner's robustness runs,
+    of the flights (closed_loop) and of the mock vehicle (mock_vehicle_node.truth_model).
     """
     if damping_scale == 1.0 and thrust_scale == 1.0:
         return vehicle
-    try:
-        from auv_fault_recovery.core.uncertainty import perturbed_vehicle
-    except ImportError:
-        from dataclasses import replace
-        return replace(
-            vehicle,
-            linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
-            quadratic_damping=tuple(d * damping_scale for d in vehicle.quadratic_damping),
-            thrusters=tuple(replace(t, max_thrust=t.max_thrust * thrust_scale)
-                            for t in vehicle.thrusters))
     return perturbed_vehicle(vehicle, damping_scale=damping_scale, thrust_scale=thrust_scale,
                              added_mass_scale=1.0)
 
@@ -264,20 +257,26 @@ def _nominal_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultStat
                    start: np.ndarray, goal: np.ndarray, noise: np.ndarray, dt: float,
                    usable_faults: FaultState | None,
                    current_ned: np.ndarray | None) -> np.ndarray:
-    """Fly the nominal controller through each noise sequence; return (M, K + 1, 2) paths."""
+    """
+    Fly a feedback controller through each noise sequence; return (M, K + 1, 2) paths.
+
+    usable_faults None: the nominal controller, every thruster assumed usable (a); else the
+    re-allocation law over the thrusters those faults leave controllable (b).
+    """
     if usable_faults is None:
-        controller = NominalController(model)
+        nominal = NominalController(model)
+        reset, command = nominal.reset, lambda k, state: nominal.command(state, goal)
     else:
-        controller = NominalController.for_faults(model, usable_faults)
+        law = ReallocationFeedback(model, usable_faults, tuple(goal), float(goal[2]))
+        reset, command = law.reset, lambda k, state: law.command(k * dt, state)
     runs, steps, _ = noise.shape
     paths = np.empty((runs, steps + 1, 2))
     for m in range(runs):
-        controller.reset()
+        reset()
         state = np.array(start, dtype=float)
         paths[m, 0] = state[:2]
         for k in range(steps):
-            state = simulate_step(truth, faults, state,
-                                  controller.command(state, goal) + noise[m, k], dt,
+            state = simulate_step(truth, faults, state, command(k, state) + noise[m, k], dt,
                                   current_ned=current_ned)
             paths[m, k + 1] = state[:2]
     return paths
@@ -288,8 +287,9 @@ def nominal_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, realloc
     """
     Return the (M, K + 1, 2) paths of the nominal controller through M noise sequences.
 
-    reallocate: False is baseline (a), every thruster in the allocation; True is (b), the
-    allocation over the thrusters the reported faults leave controllable. The controller works
+    reallocate: False is baseline (a), the nominal controller with every thruster in the
+    allocation; True is (b), the re-allocation law (core/feedback.py, as strategy:=reallocation
+    flies it) over the thrusters the reported faults leave controllable. The controller works
     on the setup's model; the physics has the conditions' truth vehicle, fault and current
     (the setup's own model and faults when conditions is None). jobs > 1 splits the runs over
     spawned processes (the loop is pure Python).
