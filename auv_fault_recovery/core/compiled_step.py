@@ -114,9 +114,15 @@ class CompiledStep:
         if states.ndim != 2 or states.shape[1] != self._size:
             raise ValueError(f'states: expected ({self._size},) or (S, {self._size}), got '
                              f'{states.shape}')
-        commands = np.broadcast_to(np.asarray(commands, dtype=float), (count, n))
+        # Writable C-contiguous copies, always: numba types a read-only array (a broadcast
+        # view, a frozen plan's states) as another signature and compiles, or loads from its
+        # cache, a second kernel on first use; 0.1 s inside an odometry callback, measured.
+        states = np.array(states, dtype=float, order='C')
+        commands = np.array(np.broadcast_to(np.asarray(commands, dtype=float), (count, n)),
+                            order='C')
         current = np.zeros((count, 3)) if current_ned is None else \
-            np.broadcast_to(np.asarray(current_ned, dtype=float), (count, 3))
+            np.array(np.broadcast_to(np.asarray(current_ned, dtype=float), (count, 3)),
+                     order='C')
         if not dt > 0.0:
             raise ValueError(f'dt must be > 0, got {dt!r}')
         lag = self._lags.get(dt)
@@ -124,8 +130,8 @@ class CompiledStep:
             lag = self._lags[dt] = dynamics.rotor_lag_gain(dt, self.vehicle.thruster_time_constant)
         c = self._constants
         out = np.empty_like(states)
-        _step(np.ascontiguousarray(states), np.ascontiguousarray(commands), float(dt), lag,
+        _step(states, commands, float(dt), lag,
               c['command_lo'], c['command_hi'], c['stuck'], c['stuck_value'],
               c['thrust_gain'], c['allocation_t'], c['m_rb'], c['added_mass'], c['lin'],
-              c['quad'], c['net_weight'], c['moment_arm'], np.ascontiguousarray(current), out)
+              c['quad'], c['net_weight'], c['moment_arm'], current, out)
         return out[0] if single else out

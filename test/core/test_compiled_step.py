@@ -14,6 +14,7 @@
 
 """The compiled step against its reference, rollout.simulate_step."""
 
+from auv_fault_recovery.core import compiled_step
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.compiled_step import CompiledStep
 from auv_fault_recovery.core.faults import FaultState
@@ -82,6 +83,22 @@ def test_a_batch_steps_each_state_with_its_own_command_and_current(vehicle) -> N
     np.testing.assert_allclose(
         shared[4], simulate_step(truth, faults, states[4], commands[0], 0.05,
                                  current_ned=currents[0]), rtol=0.0, atol=1e-9)
+
+
+def test_every_input_layout_runs_the_one_compiled_kernel(vehicle) -> None:
+    # Read-only, broadcast or strided inputs must not make numba compile another signature
+    # (the recovery node warms one up; a second one compiled in an odometry callback).
+    compiled = CompiledStep(vehicle, FAULTS['dead'])
+    states = random_states(vehicle, np.random.default_rng(5), 4)
+    frozen = states.copy()
+    frozen.flags.writeable = False
+    strided = np.repeat(states, 2, axis=0)[::2]
+    command = np.broadcast_to(np.full(5, 0.3), (4, 5))
+    for given in (states, frozen, strided, frozen[0]):
+        compiled.step(given, command if given.ndim == 2 else command[0], 0.1,
+                      np.broadcast_to([0.1, 0.0, 0.0], (len(np.atleast_2d(given)), 3)))
+        compiled.step(given, np.zeros(5), 0.05)
+    assert len(compiled_step._step.signatures) == 1
 
 
 def test_bad_input_is_rejected(vehicle) -> None:
