@@ -380,3 +380,20 @@ def test_the_comparison_adds_the_run_as_flown(tmp_path: Path) -> None:
     assert report.paths['as_flown'].shape[0] == 1
     # Row (f) is left out by default (mpc_runs = 0), and the report says why.
     assert any(note.startswith('(f) NMPC') for note in report.notes)
+
+
+def test_the_summary_says_which_strategy_flew() -> None:
+    rows = [{'label': 'policy 1', 'kind': 'open_loop', 'score': 0.9, 'share_within_near': 0.1},
+            {'label': 'reallocation', 'kind': 'reallocation', 'score': 0.0,
+             'share_within_near': 1.0}]
+    plan = {'portfolio': rows, 'portfolio_selected': 'reallocation', 'strategy_label':
+            'reallocation', 'portfolio_alpha_sweep': [{'alpha': 0.0, 'selected': 'policy 1'},
+                                                      {'alpha': 1.0,
+                                                       'selected': 'reallocation'}]}
+    text = summary.portfolio_text(plan, 0.2)
+    assert text.startswith('flown: reallocation (reallocation)')
+    assert 'among 2 strategies' in text and '100% of its runs within 0.2 m' in text
+    assert '0: policy 1, 1: reallocation' in text
+    # A plan of the paper's strategies has no portfolio: the policy it flies is named.
+    assert summary.portfolio_text({'strategy_label': 'policy 2', 'strategy': 'open_loop'},
+                                  0.2) == 'flown: policy 2 (open_loop; no portfolio scored)'

@@ -99,6 +99,21 @@ def alpha_sweep_text(plan: dict) -> str:
     return '  '.join(alphas) + '\n' + '  '.join(ranks)
 
 
+def portfolio_text(plan: dict, near: float) -> str:
+    """Return what flew: the portfolio's pick among its strategies, or the policy alone."""
+    rows = plan.get('portfolio') or []
+    chosen = [row for row in rows if row.get('label') == plan.get('portfolio_selected')]
+    if not chosen:
+        return (f'flown: {plan.get("strategy_label") or "the selected policy"} '
+                f'({plan.get("strategy", "open_loop")}; no portfolio scored)')
+    sweep = ', '.join(f'{entry["alpha"]:g}: {entry["selected"]}'
+                      for entry in plan.get('portfolio_alpha_sweep', []))
+    return (f'flown: {chosen[0]["label"]} ({chosen[0]["kind"]}), the portfolio\'s pick among '
+            f'{len(rows)} strategies scored on the same noisy runs: score '
+            f'{chosen[0]["score"]:.3f}, {chosen[0]["share_within_near"]:.0%} of its runs within '
+            f'{near:g} m; by alpha: {sweep}')
+
+
 def selection_reason(plan: dict, noiseless_errors: Sequence[float] | None = None,
                      near: float = 0.2) -> str:
     """
@@ -202,6 +217,7 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
               f'{selection_reason(plan, errors, near)}')
         print(f'predicted (noiseless) final error of the selected plan: '
               f'{_num(result.get("predicted_final_error_m"), ".3f")} m')
+        print(portfolio_text(plan, near))
         settings = record['recovery_parameters']
         print(f'replanning (replan_deviation_m {settings.get("replan_deviation_m")}, '
               f'replan_end_error_m {settings.get("replan_end_error_m")}, '
