@@ -14,7 +14,9 @@
 
 """Simulated flights through the executive (core/closed_loop.py)."""
 
+from concurrent.futures import ProcessPoolExecutor
 import math
+import multiprocessing
 
 from auv_fault_recovery.core.closed_loop import FlightScenario, fly_method, fly_trajectory
 import numpy as np
@@ -33,6 +35,33 @@ def test_a_flight_depends_on_its_seed_only() -> None:
         'dead', 0, start='cruising', goal=(4.0, 0.0), duration_s=8.0, seed=1),
         'pinv', SHORT)
     assert not np.array_equal(states, states_other)
+
+
+def _recovery_flight(scenario: FlightScenario) -> tuple:
+    """Fly the recovery; return its outcome and final state (a task of another process)."""
+    result, _, states = fly_trajectory(scenario, 'recovery', SHORT)
+    return result.as_row(), states[-1]
+
+
+def test_a_planned_flight_is_the_same_in_a_fresh_process() -> None:
+    # What a campaign relies on (a local run and a cluster run give one table): the flight
+    # with planning, replanning and the current estimate depends on its seed only, not on the
+    # process (numba's cache, import order) it runs in. Spawned: a fresh interpreter, as a
+    # Dask worker process is.
+    scenario = FlightScenario('partial', 0, fault_value=0.5, goal=(1.5, 1.0),
+                              damping_scale=0.8, current_ned=(0.0, 0.05, 0.0),
+                              search_generations=30, duration_s=20.0)
+    here, final_here = _recovery_flight(scenario)
+    context = multiprocessing.get_context('spawn')
+    with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+        there, final_there = pool.submit(_recovery_flight, scenario).result(timeout=300)
+    del here['compute_s'], there['compute_s']            # wall time, not the outcome
+    assert here == there
+    # Bit for bit with warm numba caches; within rounding when one process compiles a kernel
+    # and the other loads it from the cache that compile wrote (measured: 3 of 18 final state
+    # components, roll-pitch quaternion and pitch rate, 5e-20 apart; the outcome the same).
+    np.testing.assert_allclose(final_here, final_there, rtol=1e-12, atol=1e-15)
+    assert here['strategy'] and not here['error']
 
 
 def test_the_fault_breaks_the_nominal_controller_and_reallocation_mends_it() -> None:
