@@ -192,3 +192,27 @@ def test_a_strategy_far_below_the_best_noisy_share_is_not_flown(flights) -> None
     outcome = portfolio(plan, 1.0)
     assert outcome.table.selected == expected['selected'] != reaching
     assert shares[outcome.table.selected] >= shares[oracle['pool']].max() - SHARE_MARGIN
+
+
+def test_any_candidate_can_be_flown_with_its_own_law_and_policy(flights) -> None:
+    # fly_selection(index): the candidate's kind, its feedback law (None open loop), its own
+    # noiseless flight, and the DE policy behind it as theta (what a replan warm-starts from;
+    # the paper's selection for re-allocation, which follows no policy).
+    plan, oracle = flights('reach')
+    outcome = portfolio(plan)
+    for index, label in enumerate(oracle['labels']):
+        flown = fly_selection(plan, outcome, index)
+        kind = label.split()[0]
+        assert flown.strategy_label == label
+        assert flown.strategy == {'policy': 'open_loop'}.get(kind, kind)
+        reference = oracle['noiseless'][index]
+        np.testing.assert_allclose(flown.predicted_states, reference.states, atol=1e-7)
+        np.testing.assert_allclose(flown.setpoints, reference.commands, atol=1e-9)
+        if kind == 'policy':
+            assert flown.feedback is None
+        else:
+            assert flown.feedback is outcome.specs[index] and flown.feedback.kind == kind
+        rank = outcome.policy_ranks[index]
+        expected = plan.candidate_thetas[rank - 1] if kind != 'reallocation' else plan.theta
+        assert rank == (0 if kind == 'reallocation' else int(label.split()[1]))
+        np.testing.assert_array_equal(flown.theta, expected)
