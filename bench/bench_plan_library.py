@@ -67,6 +67,8 @@ def main() -> None:
                         choices=sorted(FAULTS))
     parser.add_argument('--seeds', type=int, default=3)
     parser.add_argument('--deadline', type=float, default=0.8)
+    parser.add_argument('--refine-share', type=float, default=PlannerSettings().refine_share,
+                        help="the deadline's share of the refinement (planner default)")
     options = parser.parse_args()
 
     vehicle = load_default_vehicle()
@@ -102,7 +104,8 @@ def main() -> None:
                 raise RuntimeError(f'no library plan matches {name} to {goal}')
             for seed in range(options.seeds):
                 settings = PlannerSettings(search=SearchSettings(
-                    seed=100 + seed, deadline_s=options.deadline))
+                    seed=100 + seed, deadline_s=options.deadline),
+                    refine_share=options.refine_share)
                 for mode in ('cold', 'warm'):
                     plan = plan_recovery(setup, settings,
                                          initial=initial if mode == 'warm' else None)

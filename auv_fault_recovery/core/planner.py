@@ -85,9 +85,12 @@ class PlannerSettings:
     # Beyond the paper (issue #11): DE explores, Levenberg-Marquardt on the eq. (2) residuals
     # converges (core/refine.py). With a wall-clock deadline the search stops at
     # (1 - refine_share) of it and the refinement takes the rest; without one (simulated
-    # flights), the refinement runs its iteration budget. 0.3: see bench_plan_quality.py.
+    # flights), the refinement runs its iteration budget. 0.5, measured at the node's 0.8 s
+    # deadline (bench_plan_library.py, cold first plans, 48 of them, slow machine of 16 Dec
+    # 2026, 13 to 28 DE generations): noiseless final error p50 / p95 0.0021 / 0.030 m at
+    # 0.3, 0.0007 / 0.015 m at 0.5; the DE's share still finds the basin, LM converges in it.
     refine: bool = True
-    refine_share: float = 0.3
+    refine_share: float = 0.5
     # Seed the search with the re-allocation feedback law flown in the model, projected on
     # the Fourier basis (core/seeding.py).
     feedback_seed: bool = True

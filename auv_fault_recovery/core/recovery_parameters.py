@@ -60,7 +60,7 @@ PARAMETERS: dict[str, tuple] = {
     'deadline_s': (0.8, 'Wall-clock budget of the search; the best so far is used.',
                    (0.05, 600.0), False),
     'refine': (True, 'Polish the distinct DE candidates by Levenberg-Marquardt (core/refine.py) '
-               'in the last 30 % of deadline_s; false: DE alone, as in the paper.', None, False),
+               'in the last half of deadline_s; false: DE alone, as in the paper.', None, False),
     'feedback_seed': (True, 'Seed the search with the re-allocation law flown in the model '
                       '(core/seeding.py); false: random initial populations.', None, False),
     'start_margin_s': (0.2, 'Wall time added to deadline_s before the plan starts (the '
