@@ -17,11 +17,12 @@ One model step of S vehicle states, compiled: the fast twin of rollout.simulate_
 
 The simulated flights' truth (closed_loop) and the current estimator (disturbance.py: the
 prediction of every update and the five steps of its Jacobian) step the model once per
-odometry sample or more. rollout.simulate_step, the readable reference, costs about 1.5 ms
-a call in numpy; those calls were half of a simulated flight's time (cProfile of a
-re-allocation flight from rest, 60 s at 20 Hz: 5428 calls, 8.0 of 15.9 s). The batched
-kernels' passes (_kernel_passes: thruster_pass, rigid_body_pass) are the same physics over S
-states at once; this module runs them for one step. Tests hold it to simulate_step to 1e-9.
+odometry sample or more. rollout.simulate_step, the readable reference, costs about 0.4 ms
+a call in numpy (this step 0.05 ms, measured alone); those calls were half of a simulated
+flight's time (cProfile of a re-allocation flight from rest, 60 s at 20 Hz: 5428 calls, 8.0
+of 15.9 s under the profiler). The batched kernels' passes (_kernel_passes: thruster_pass,
+rigid_body_pass) are the same physics over S states at once; this module runs them for one
+step. Tests hold it to simulate_step to 1e-9.
 """
 
 from auv_fault_recovery.core import dynamics
@@ -106,18 +107,16 @@ class CompiledStep:
     def step(self, states: np.ndarray, commands: np.ndarray, dt: float,
              current_ned: np.ndarray | None = None) -> np.ndarray:
         """Return the state(s) one step of dt later; see the class docstring."""
-        states = np.asarray(states, dtype=float)
-        single = states.ndim == 1
-        states = np.atleast_2d(states)
+        # Writable C-contiguous copies, always: numba types a read-only array (a broadcast
+        # view, a frozen plan's states) as another signature and compiles, or loads from its
+        # cache, a second kernel on first use; 0.1 s inside an odometry callback, measured.
+        single = np.ndim(states) == 1
+        states = np.array(np.atleast_2d(states), dtype=float, order='C')
         count = states.shape[0]
         n = self.vehicle.thruster_count
         if states.ndim != 2 or states.shape[1] != self._size:
             raise ValueError(f'states: expected ({self._size},) or (S, {self._size}), got '
                              f'{states.shape}')
-        # Writable C-contiguous copies, always: numba types a read-only array (a broadcast
-        # view, a frozen plan's states) as another signature and compiles, or loads from its
-        # cache, a second kernel on first use; 0.1 s inside an odometry callback, measured.
-        states = np.array(states, dtype=float, order='C')
         commands = np.array(np.broadcast_to(np.asarray(commands, dtype=float), (count, n)),
                             order='C')
         current = np.zeros((count, 3)) if current_ned is None else \

@@ -204,9 +204,8 @@ class CurrentEstimator:
         h = self.settings.difference_step
         # The base point and the four perturbed ones, stepped together.
         points = z + np.vstack([np.zeros(4), h * np.eye(4)])
-        starts = np.array([self._start(point, state, rotors)[0] for point in points])
-        currents = np.column_stack([points[:, 2], points[:, 3], np.zeros(5)])
-        x = self._step.step(starts, command, duration, currents)
+        starts, currents = zip(*(self._start(point, state, rotors) for point in points))
+        x = self._step.step(np.array(starts), command, duration, np.array(currents))
         after = np.column_stack([x[:, 7], x[:, 8], points[:, 2], points[:, 3]])
         return ((after[1:] - after[0]) / h).T
 
