@@ -501,7 +501,7 @@ class RecoveryExecutive:
     def _log(self, level: str, text: str) -> None:
         self._outbox.append(('log', level, text))
 
-    def _set_mode(self, mode: str, reason: str, now: float) -> None:
+    def _set_mode(self, mode: str, reason: str, now: float = math.nan) -> None:
         if mode != self.mode:
             self.mode_since_s = now
         changed = mode != self.mode or reason != self.reason
