@@ -72,6 +72,10 @@ def test_nominal_drive_fault_isolation_plan_and_recovery(probe, start_node) -> N
     # Nominal drive: the vehicle heads for the goal on its own controller.
     assert odometry.wait_for(lambda msgs: msgs and position(msgs[-1])[0] > 1.0, 60.0)
     assert all(json.loads(m.data)['state'] == 'idle' for m in status.snapshot())
+    # Inject only once the recovery node has its goal and odometry, so the fault starts the
+    # plan at once (else it waits, and the latency below measures DDS discovery).
+    assert status.wait_for(lambda msgs: msgs and 'ready' in json.loads(msgs[-1].data)['reason'],
+                           30.0)
 
     mock = AsyncParameterClient(probe.node, 'mock_vehicle_node')
     assert mock.wait_for_services(10.0)

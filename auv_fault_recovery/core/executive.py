@@ -280,7 +280,7 @@ class RecoveryExecutive:
         self._goal: np.ndarray | None = None
         self._faults = FaultState.healthy(self._n)
         self.mode = 'idle'
-        self.reason = ''
+        self.reason = self._idle_reason()
         self.mode_since_s = math.nan     # node-clock time of the event that set the mode
         self._job = 0
         self._cancel: threading.Event | None = None
@@ -355,12 +355,16 @@ class RecoveryExecutive:
             self._estimator.update(now, self._odometry[1], self._last_command)
         if first and self.mode == 'waiting':
             self._start_planning(now)
+        elif first and self.mode == 'idle':
+            self._set_mode('idle', self._idle_reason(), now)
 
     def on_goal(self, now: float, goal: np.ndarray) -> None:
         """Take the goal (x, y, z) NED."""
         self._goal = np.array(goal, dtype=float)
         self._log('info', f'goal ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}) m NED')
-        if self.mode == 'waiting' or (self.mode == 'done' and not self._faults.is_healthy):
+        if self.mode == 'idle':
+            self._set_mode('idle', self._idle_reason(), now)
+        elif self.mode == 'waiting' or (self.mode == 'done' and not self._faults.is_healthy):
             self._start_planning(now)       # (a running plan takes it up in _check_replan)
 
     def on_faults(self, now: float, faults: FaultState) -> None:
@@ -374,7 +378,7 @@ class RecoveryExecutive:
         if faults.is_healthy:
             self._cancel_job()
             self._estimator = None
-            self._set_mode('idle', 'all thrusters healthy', now)
+            self._set_mode('idle', self._idle_reason(), now)
             return
         if self._estimator is None:
             self._estimator = CurrentEstimator(self.vehicle, faults)
@@ -500,6 +504,15 @@ class RecoveryExecutive:
     # Planning ---------------------------------------------------------------------------
     def _log(self, level: str, text: str) -> None:
         self._outbox.append(('log', level, text))
+
+    def _idle_reason(self) -> str:
+        # Says whether a fault would start a plan at once: an operator (or a test) reads it in
+        # recovery/status before injecting or trusting a fault.
+        missing = [name for name, value in (('odometry', self._odometry), ('goal', self._goal))
+                   if value is None]
+        if missing:
+            return f'all thrusters healthy; no {" or ".join(missing)} yet'
+        return 'all thrusters healthy; ready (odometry and goal received)'
 
     def _set_mode(self, mode: str, reason: str, now: float = math.nan) -> None:
         if mode != self.mode:

@@ -87,6 +87,23 @@ def test_idle_until_a_fault_then_waiting_for_what_is_missing() -> None:
     assert requests[0].start_s == pytest.approx(0.2 + executive.lead_s())
 
 
+def test_idle_says_whether_a_fault_would_plan_at_once() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    assert 'no odometry or goal yet' in executive.status(0.0)['reason']
+    executive.on_goal(0.1, GOAL)
+    assert executive.mode == 'idle' and executive.reason.endswith('no odometry yet')
+    assert ('status',) in executive.take_events()
+    executive.on_odometry(0.2, rest_state())
+    assert executive.mode == 'idle' and 'ready' in executive.reason
+    assert ('status',) in executive.take_events()
+    executive.on_odometry(0.3, rest_state())
+    assert ('status',) not in executive.take_events()     # later odometry changes nothing
+    executive.on_faults(0.4, DEAD)
+    assert executive.mode == 'planning' and executive.mode_since_s == 0.4
+    executive.on_faults(0.5, FaultState.healthy(N))
+    assert executive.mode == 'idle' and 'ready' in executive.reason
+
+
 def test_hold_then_the_plan_on_its_step_grid_then_done() -> None:
     executive = started()
     hold = executive.tick(0.5)
