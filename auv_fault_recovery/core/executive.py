@@ -514,7 +514,7 @@ class RecoveryExecutive:
             return f'all thrusters healthy; no {" or ".join(missing)} yet'
         return 'all thrusters healthy; ready (odometry and goal received)'
 
-    def _set_mode(self, mode: str, reason: str, now: float = math.nan) -> None:
+    def _set_mode(self, mode: str, reason: str, now: float) -> None:
         if mode != self.mode:
             self.mode_since_s = now
         changed = mode != self.mode or reason != self.reason
