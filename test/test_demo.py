@@ -261,8 +261,8 @@ def test_reallocation_uses_processes_like_one(tmp_path: Path) -> None:
     report = comparison.analyse_plan(record, comparison=False)
     setup = report.setup.with_changes(horizon=2.0)
     noise = command_noise(setup, 4, 0.02, 3)
-    one = comparison.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=1)
-    two = comparison.nominal_paths(setup, 5.0, noise, reallocate=True, jobs=2)
+    one = comparison.feedback_paths(setup, 5.0, noise, reallocate=True, jobs=1)
+    two = comparison.feedback_paths(setup, 5.0, noise, reallocate=True, jobs=2)
     assert np.array_equal(one, two)
 
 
@@ -363,8 +363,8 @@ def test_the_comparison_flies_the_mock_vehicles_conditions(tmp_path: Path) -> No
     drift = drifted[:, -1, 1] - still[:, -1, 1]
     assert np.all(drift > 0.25 * 0.05 * setup.horizon)
     weaker = comparison.RunConditions(damping_scale=1.0, thrust_scale=0.5)
-    slow = comparison.nominal_paths(setup, 5.0, noise, reallocate=True, conditions=weaker)
-    fast = comparison.nominal_paths(setup, 5.0, noise, reallocate=True)
+    slow = comparison.feedback_paths(setup, 5.0, noise, reallocate=True, conditions=weaker)
+    fast = comparison.feedback_paths(setup, 5.0, noise, reallocate=True)
     travelled = np.linalg.norm(slow[:, -1] - slow[:, 0], axis=1)
     assert np.all(travelled < np.linalg.norm(fast[:, -1] - fast[:, 0], axis=1))
 

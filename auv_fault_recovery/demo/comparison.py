@@ -253,10 +253,10 @@ def _split(noise: np.ndarray, jobs: int) -> list:
     return np.array_split(noise, jobs)
 
 
-def _nominal_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultState,
-                   start: np.ndarray, goal: np.ndarray, noise: np.ndarray, dt: float,
-                   usable_faults: FaultState | None,
-                   current_ned: np.ndarray | None) -> np.ndarray:
+def _feedback_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultState,
+                    start: np.ndarray, goal: np.ndarray, noise: np.ndarray, dt: float,
+                    usable_faults: FaultState | None,
+                    current_ned: np.ndarray | None) -> np.ndarray:
     """
     Fly a feedback controller through each noise sequence; return (M, K + 1, 2) paths.
 
@@ -282,10 +282,10 @@ def _nominal_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultStat
     return paths
 
 
-def nominal_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallocate: bool,
-                  jobs: int = 1, conditions: RunConditions | None = None) -> np.ndarray:
+def feedback_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallocate: bool,
+                   jobs: int = 1, conditions: RunConditions | None = None) -> np.ndarray:
     """
-    Return the (M, K + 1, 2) paths of the nominal controller through M noise sequences.
+    Return the (M, K + 1, 2) paths of a feedback controller through M noise sequences.
 
     reallocate: False is baseline (a), the nominal controller with every thruster in the
     allocation; True is (b), the re-allocation law (core/feedback.py, as strategy:=reallocation
@@ -300,7 +300,7 @@ def nominal_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, realloc
     goal = np.array([setup.target[0], setup.target[1], float(goal_z)])
     usable = setup.faults if reallocate else None
     faults = conditions.true_faults(setup.faults)
-    return _parallel(_nominal_paths,
+    return _parallel(_feedback_paths,
                      [(setup.vehicle, truth, faults, start, goal, chunk, setup.dt, usable,
                        conditions.current_ned) for chunk in _split(noise, jobs)], jobs)
 
@@ -444,8 +444,8 @@ def compare(setup: RolloutSetup, thetas: np.ndarray, selected_rank: int, goal_z:
     conditions = conditions or RunConditions()
     noise = command_noise(setup, runs, conditions.command_noise_std, seed)
     paths = {
-        'no_recovery': nominal_paths(setup, goal_z, noise, False, jobs, conditions),
-        'reallocation': nominal_paths(setup, goal_z, noise, True, jobs, conditions),
+        'no_recovery': feedback_paths(setup, goal_z, noise, False, jobs, conditions),
+        'reallocation': feedback_paths(setup, goal_z, noise, True, jobs, conditions),
         'de_top1': policy_paths(setup, thetas[0], noise, conditions, jobs),
         'covariance_selected': policy_paths(setup, thetas[selected_rank - 1], noise,
                                             conditions, jobs),
