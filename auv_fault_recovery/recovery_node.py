@@ -48,6 +48,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
     SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
@@ -79,6 +80,8 @@ class RecoveryNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recovery_node', **kwargs)
         self._lock = threading.Lock()
+        # Held around every publish: destroy_node waits for one in flight (a worker's) to end.
+        self._publish_lock = threading.Lock()
         # Callbacks first, so that the declarations below go through validation too.
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -262,7 +265,8 @@ class RecoveryNode(Node):
         self._drain()
         if command is None:
             return
-        self._setpoints_pub.publish(conversions.array_msg(command, self._vehicle.thruster_names))
+        self._publish(self._setpoints_pub,
+                      conversions.array_msg(command, self._vehicle.thruster_names))
         self._publish_status()
 
     def _publish_status(self, force: bool = False) -> None:
@@ -273,7 +277,7 @@ class RecoveryNode(Node):
                 return
             self._last_status_wall = wall
             payload = self._executive.status(self._now_s())
-        self._status_pub.publish(conversions.json_msg(payload))
+        self._publish(self._status_pub, conversions.json_msg(payload))
 
     def _publish_plan(self, active: ActivePlan) -> None:
         plan, start_s = active.plan, active.start_s
@@ -285,7 +289,7 @@ class RecoveryNode(Node):
                    'basis_horizon_s': setup.basis.horizon, 'basis_offset_s': setup.basis_offset,
                    'kind': active.kind, 'strategy': self._values['strategy'],
                    'setpoints': plan.setpoints.tolist(), **plan.summary()}
-        self._plan_pub.publish(conversions.json_msg(payload))
+        self._publish(self._plan_pub, conversions.json_msg(payload))
         path = Path()
         path.header.frame_id = conversions.WORLD_FRAME
         path.header.stamp = self.get_clock().now().to_msg()
@@ -301,7 +305,7 @@ class RecoveryNode(Node):
             pose.pose.orientation.w, pose.pose.orientation.x, pose.pose.orientation.y, \
                 pose.pose.orientation.z = (float(v) for v in q)
             path.poses.append(pose)
-        self._path_pub.publish(path)
+        self._publish(self._path_pub, path)
 
     def warm_up(self) -> None:
         """
@@ -322,9 +326,17 @@ class RecoveryNode(Node):
         choose_strategy(plan_recovery(setup, settings.planner), settings)
         CompiledStep(self._vehicle, setup.faults).step(np.array(start), np.zeros(self._n), 0.1)
 
+    def _publish(self, publisher: Publisher, msg: object) -> None:
+        # A worker may finish while the node is being destroyed: from then on it is silent.
+        with self._publish_lock:
+            if not self._closing.is_set():
+                publisher.publish(msg)
+
     def destroy_node(self) -> None:
         """Cancel a running search before the node goes."""
         self._closing.set()
+        with self._publish_lock:
+            pass            # a publish already started has ended
         with self._lock:
             self._executive.on_faults(self._now_s(), FaultState.healthy(self._n))
             self._executive.take_events()

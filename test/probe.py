@@ -147,10 +147,12 @@ class Probe:
 
     def close(self) -> None:
         """Stop the executor thread, destroy the node and shut the context down."""
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=10.0)
+        # In this order: a timer of the probe's (a Vehicle's odometry) may be publishing, and a
+        # publish on a context already shut down raises inside the executor's task.
         self.executor.shutdown()
+        self._thread.join(timeout=10.0)
         self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
 
     def __enter__(self) -> 'Probe':
         return self
