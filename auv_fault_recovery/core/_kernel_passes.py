@@ -63,12 +63,20 @@ llvmlite.binding.set_option('', '-vectorize-memory-check-threshold=512')
 # kernel and pass compiles with this set and error_model='numpy' (no ZeroDivisionError checks).
 FASTMATH = {'contract', 'arcp', 'nsz', 'reassoc', 'afn'}
 
+# The per-step passes are inlined into each kernel by numba itself (its IR, before LLVM). Left
+# to LLVM's inliner, the feedback kernel (a larger caller) kept rigid_body_pass as a call, whose
+# array arguments may alias as far as LLVM knows: 4.7e6 candidate-steps/s for the re-allocation
+# law, S = 150, against 8.8e6 inlined, where the rows are the kernel's own allocations (measured
+# 2026-12-16 on the CI kind of machine; open-loop kernel 1.08e7 -> 1.22e7). Compiling takes
+# longer (the passes are compiled into every kernel): open-loop kernel 3.8 -> 8.3 s, fresh cache.
+PASS_INLINE = 'always'
+
 # The hash of this file, for the cache key of the kernels that call the passes (see above).
 PASSES_DIGEST = int.from_bytes(hashlib.sha256(Path(__file__).read_bytes()).digest()[:7],
                                'little') | 1
 
 
-@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
 def thruster_pass(command, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, allocation_column,
                   rotor, thrust, tau):
     """
@@ -107,7 +115,7 @@ def thruster_pass(command, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, 
                 row[s] += b * thrust[s]
 
 
-@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
 def rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm, added_mass_scale,
                     damping_scale, current_n, current_e, current_d, tau,
                     px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r):
@@ -293,7 +301,7 @@ def rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm, add
         qz[s] = z1 * norm
 
 
-@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
 def cost_pass(px, py, tx, ty, dt, tolerance, t_k, cost, time_hit):
     """
     Add step k's term of eq. (2) and note the first time within tolerance of the target.
