@@ -51,7 +51,7 @@ from auv_fault_recovery.core.vehicle import load_default_vehicle  # noqa: E402
 import numpy as np  # noqa: E402
 
 RUNS = 150
-REPEATS = 20
+REPEATS = 60
 REFERENCE_RUNS = 3
 SIGMA = 0.02
 SEED = 2014

@@ -35,7 +35,8 @@ from auv_fault_recovery.core.rollout import horizontal_velocity, RolloutResult, 
 import numba
 import numpy as np
 
-# Row indices of the per-step reference of a tracked plan, (K, REFERENCE_ROWS, S).
+# Row indices of the per-step reference of a tracked plan, (K, REFERENCE_ROWS, P): P = 1 plan
+# for every run, or one per run.
 REF_X, REF_Y, REF_VN, REF_VE, REF_HC, REF_HS, REF_R = range(7)
 REFERENCE_ROWS = 7
 
@@ -257,6 +258,23 @@ def _allocate(mode, columns, position_map, along_map, heading_map, force_lo, for
             out[s] = min(max(c, lo), hi)
 
 
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+def _plan_step(feedforward, reference, base, ref_step):
+    """Copy a plan step's thrusts (m, P) and reference (REFERENCE_ROWS, P) into rows of S runs."""
+    n_runs = base.shape[1]
+    shared = feedforward.shape[1] == 1
+    for j in range(base.shape[0]):
+        row = base[j]
+        source = feedforward[j]
+        for s in range(n_runs):
+            row[s] = source[0] if shared else source[s]
+    for i in range(REFERENCE_ROWS):
+        row = ref_step[i]
+        source = reference[i]
+        for s in range(n_runs):
+            row[s] = source[0] if shared else source[s]
+
+
 def _build_feedback(passes_digest: int):
     # A closure over the passes' digest, so that numba's cache notices an edit of
     # _kernel_passes.py (see its docstring).
@@ -312,6 +330,7 @@ def _build_feedback(passes_digest: int):
         first = np.zeros((m, n_runs))
         second = np.zeros((m, n_runs))
         scale = np.empty(n_runs)
+        ref_step = np.zeros((REFERENCE_ROWS, n_runs))
         plan_steps = feedforward.shape[0]
         tx, ty = target[0], target[1]
 
@@ -328,10 +347,11 @@ def _build_feedback(passes_digest: int):
             index = plan_steps
             if kind == 1:
                 index = int(math.floor(t_k / plan_dt + 1e-6))
+            if index < plan_steps:
+                _plan_step(feedforward[index], reference[index], base, ref_step)
             if mode != feedback.MODE_NONE:
                 if index < plan_steps:
-                    base[:, :] = feedforward[index]
-                    _tracking_demands(mode, gains, planar, reference[index], px, py, qw, qx,
+                    _tracking_demands(mode, gains, planar, ref_step, px, py, qw, qx,
                                       qy, qz, u, v, w, r, hc, hs, dem_x, dem_y, dem_n)
                 else:
                     base[:, :] = 0.0
@@ -354,7 +374,6 @@ def _build_feedback(passes_digest: int):
                           force_hi, column_thrust, column_lo, column_hi, base, dem_x, dem_y,
                           dem_n, first, second, scale, commands)
             elif index < plan_steps:
-                base[:, :] = feedforward[index]
                 _allocate(mode, columns, position_map, along_map, heading_map, force_lo,
                           force_hi, column_thrust, column_lo, column_hi, base, dem_x, dem_y,
                           dem_n, first, second, scale, commands)
@@ -430,7 +449,7 @@ def _law_constants(law) -> dict:
 
 
 def _plan_rows(law, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:
-    """Return the tracking inputs (K, REFERENCE_ROWS, S), (K, m, S) and the hold points."""
+    """Return the tracking inputs (K, REFERENCE_ROWS, P), (K, m, P) and the hold points (S,)."""
     alloc = law.allocation
     columns = list(alloc.columns)
     if spec.kind == 'reallocation':
@@ -449,16 +468,17 @@ def _plan_rows(law, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:
                      c / norm, s / norm, states[..., 12]], axis=1)      # (P, 7, K)
     command = np.clip(feed[..., columns], alloc.command_min, alloc.command_max)
     thrust = alloc.max_thrust * np.abs(command) * command               # (P, K, m)
-    # One plan for every run (P = 1) is broadcast; the kernel wants runs last and contiguous.
-    rows = np.broadcast_to(rows.transpose(2, 1, 0), (steps, REFERENCE_ROWS, n_runs))
-    thrust = np.broadcast_to(thrust.transpose(1, 2, 0), (steps, len(columns), n_runs))
-    reference = np.broadcast_to(reference, (n_runs,) + reference.shape[1:])
+    # Plans last and contiguous, as the kernel wants them. One plan for every run (P = 1) stays
+    # one: the kernel spreads each step over the runs (a copy of (K, 7, S) would be 5 MB).
+    rows = rows.transpose(2, 1, 0)
+    thrust = thrust.transpose(1, 2, 0)
     if spec.final_hold == 'goal':
         hold_x = np.full(n_runs, spec.goal_xyz[0])
         hold_y = np.full(n_runs, spec.goal_xyz[1])
     else:
-        hold_x = np.ascontiguousarray(reference[:, -1, 0])
-        hold_y = np.ascontiguousarray(reference[:, -1, 1])
+        end = np.broadcast_to(reference[:, -1, :2], (n_runs, 2))
+        hold_x = np.ascontiguousarray(end[:, 0])
+        hold_y = np.ascontiguousarray(end[:, 1])
     return np.ascontiguousarray(rows), np.ascontiguousarray(thrust), hold_x, hold_y
 
 
