@@ -75,6 +75,11 @@ from auv_fault_recovery.core.vehicle import VehicleConfig
 import numpy as np
 
 MODES = ('idle', 'waiting', 'planning', 'executing', 'done', 'failed')
+# Strategies that fly no open-loop candidate of the DE plan (portfolio: re-allocation feedback,
+# the NMPC peer): their plan request runs a token search (one generation, no refinement, no
+# feedback seed), which keeps the plan's setup, table and checks; a campaign's re-allocation
+# flight spent 3.7 s of CPU on a search it threw away.
+SEARCH_FREE_STRATEGIES = ('reallocation', 'mpc')
 # The estimate is used once its std is below this on both axes: the robustness runs' current
 # draws (uncertainty_current_std, 0.03 m/s) cover what is left; before that, 0 (its prior).
 CURRENT_TRUST_STD = 0.02
@@ -218,6 +223,7 @@ class PlanRequest:
     reason: str
     cancel: threading.Event
     compute: Callable[[threading.Event, Any], RecoveryPlan] = field(repr=False)
+    searched: bool = True     # False: a token search (SEARCH_FREE_STRATEGIES)
 
     def run(self, progress: Callable[[SearchProgress], None] | None = None) -> RecoveryPlan:
         """Compute the plan (seconds of CPU); raises what the planner raises."""
@@ -425,7 +431,8 @@ class RecoveryExecutive:
             self._active = ActivePlan(plan, request.start_s, kind, self.realtime)
             self._end_error_replanned = None
             self._mission_end_s = request.start_s + plan.setup.horizon
-            self._library.add(plan.setup, plan.theta)
+            if request.searched:        # a token search's policy would only mislead a warm start
+                self._library.add(plan.setup, plan.theta)
         late = now - request.start_s
         self._log('info', f'{kind} ready: selected rank {plan.selected_rank} of '
                   f'{len(plan.table.candidates)}, {plan.generations} generations '
@@ -544,9 +551,14 @@ class RecoveryExecutive:
     def _plan_with(self, settings: ExecutiveSettings) -> Callable:
         """Return the planner call for a strategy setting (a snapshot for the worker)."""
         planner = self.planner
+        planner_settings = settings.planner
+        if settings.strategy in SEARCH_FREE_STRATEGIES:
+            planner_settings = dataclasses.replace(
+                planner_settings, refine=False, feedback_seed=False,
+                search=dataclasses.replace(planner_settings.search, max_generations=1))
 
         def plan(setup, cancel, progress, initial):
-            result = planner(setup, settings.planner, cancel=cancel, progress=progress,
+            result = planner(setup, planner_settings, cancel=cancel, progress=progress,
                              initial=initial)
             return choose_strategy(result, settings)
         return plan
@@ -559,8 +571,9 @@ class RecoveryExecutive:
             setup, initial = prepare()
             return plan(setup, cancel, progress, initial)
 
-        self._requests.append(PlanRequest(self._job, kind, start_s, reason, self._cancel,
-                                          compute))
+        self._requests.append(PlanRequest(
+            self._job, kind, start_s, reason, self._cancel, compute,
+            searched=self.settings.strategy not in SEARCH_FREE_STRATEGIES))
 
     def _start_planning(self, now: float) -> None:
         """Plan from scratch for a new fault set; hold meanwhile."""

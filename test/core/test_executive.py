@@ -22,8 +22,8 @@ Time is injected: every event carries its node-clock time, and plan requests are
 import math
 
 from auv_fault_recovery.core import dynamics
-from auv_fault_recovery.core.executive import ExecutiveSettings, RecoveryExecutive, \
-    run_request, same_failed_thrusters
+from auv_fault_recovery.core.executive import choose_strategy, ExecutiveSettings, \
+    RecoveryExecutive, run_request, same_failed_thrusters
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery
 from auv_fault_recovery.core.rollout import initial_state
@@ -351,6 +351,24 @@ def test_same_failed_thrusters() -> None:
     assert same_failed_thrusters(partial, partial.with_fault(0, kind='stuck', value=0.2))
     assert not same_failed_thrusters(partial, DEAD.with_fault(4, kind='dead'))
     assert not same_failed_thrusters(FaultState.healthy(N), DEAD)
+
+
+def test_the_reallocation_strategy_flies_the_same_law_after_a_token_search() -> None:
+    executive = started(strategy='reallocation', max_generations=200)
+    [request] = executive.take_requests()
+    plan, failure = run_request(executive, request, 0.1)
+    assert not failure and plan.generations == 1 and not request.searched
+    # What flies depends on the law and the noisy runs only: the same as after a full search.
+    full = plan_recovery(plan.setup, settings(max_generations=200).planner)
+    searched = choose_strategy(full, settings(strategy='reallocation'))
+    assert searched.generations > 1 and plan.strategy == searched.strategy == 'reallocation'
+    np.testing.assert_array_equal(plan.predicted_states, searched.predicted_states)
+    executive.on_plan_result(0.1, request, plan, failure)
+    assert executive.active.plan is plan
+    assert len(executive.library.lookup(plan.setup)) == 0    # no token policy to warm-start
+    paper = started(strategy='paper')
+    [request] = complete(paper, 0.1)
+    assert request.searched and len(paper.library.lookup(paper.active.plan.setup)) == 1
 
 
 def test_a_feedback_strategy_is_flown_from_the_odometry() -> None:
