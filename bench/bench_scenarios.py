@@ -36,6 +36,10 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
   first_plan_success_usable_faults (when the flight reports first_plan_error_m): share of
     the recovery's runs with a usable faulty thruster (partial, inverted) whose first plan was
     predicted to end within 0.2 m (noiseless planning model, before any replan);
+  plan_noiseless_final_error_m_p50_scenarios, _p95_scenarios: the selected DE policy's
+    predicted (noiseless planning model) final error, over the 'paper' method's flights (the
+    covariance selection, first plan, no replan; the search bounded by the flight's
+    generations, not by the node's deadline);
   scenarios_wall_s: the campaign's wall time.
 Targets (#10): success_recovery >= 0.95 and above every single method, worst_class_margin >= 0,
 final_error_p95_m_recovery <= 0.15 m.
@@ -52,6 +56,7 @@ from auv_fault_recovery.campaign.report import flown, method_summary, REACH_RADI
     worst_class_margin, write_report
 from auv_fault_recovery.campaign.results import extra_fields, TABLE_NAME
 from auv_fault_recovery.core.vehicle import load_default_vehicle
+import numpy as np
 
 USABLE_FAULTS = ('partial', 'inverted')     # the faulty thruster still obeys, scaled or negated
 
@@ -68,6 +73,13 @@ def first_plan_success(rows) -> float:
               if row['method'] == 'recovery' and row['fault_type'] in USABLE_FAULTS]
     errors = [e for e in errors if e is not None and math.isfinite(float(e))]
     return sum(float(e) <= REACH_RADIUS_M for e in errors) / len(errors) if errors else math.nan
+
+
+def selected_policy_errors(rows) -> list:
+    """Return the first plan's predicted final error of every 'paper' flight, m."""
+    errors = [extra_fields(row).get('first_plan_error_m') for row in flown(rows)
+              if row['method'] == 'paper']
+    return [float(e) for e in errors if e is not None and math.isfinite(float(e))]
 
 
 def main() -> None:
@@ -123,6 +135,11 @@ def main() -> None:
     first = first_plan_success(rows)
     if math.isfinite(first):
         print(f'BENCH first_plan_success_usable_faults {first:.3f}')
+    errors = selected_policy_errors(rows)
+    if errors:
+        print(f'BENCH plan_noiseless_final_error_m_p50_scenarios {np.median(errors):.4f}')
+        print(f'BENCH plan_noiseless_final_error_m_p95_scenarios '
+              f'{np.percentile(errors, 95):.4f}')
     print(f'BENCH scenarios_wall_s {outcome.wall_s:.0f}')
 
 
