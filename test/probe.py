@@ -30,7 +30,7 @@ from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
@@ -67,7 +67,14 @@ class Inbox:
 
 
 class Probe:
-    """A node of its own, spun by a MultiThreadedExecutor in a background thread."""
+    """
+    A node of its own, spun by a SingleThreadedExecutor in a background thread.
+
+    Single-threaded on purpose: every callback runs in that thread, so once close() has joined
+    it no callback is in flight when the executor, the node and the context go (Jazzy's
+    MultiThreadedExecutor.shutdown neither waits for its pool's tasks nor joins the pool, and a
+    task still running then raises on a destroyed guard condition, rclpy issue #968).
+    """
 
     def __init__(self, name: str = 'test_probe', poll_period_s: float = 0.05) -> None:
         self.condition = threading.Condition()
@@ -75,14 +82,16 @@ class Probe:
         rclpy.init(context=self.context)
         self.node: Node = rclpy.create_node(name, context=self.context)
         self._timer = self.node.create_timer(poll_period_s, self._notify)
-        self.executor = MultiThreadedExecutor(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self._stopping = threading.Event()
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name=f'{name}_spin', daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
         try:
-            self.executor.spin()
+            while not self._stopping.is_set() and self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
         except ExternalShutdownException:
             pass
 
@@ -147,10 +156,11 @@ class Probe:
 
     def close(self) -> None:
         """Stop the executor thread, destroy the node and shut the context down."""
-        # In this order: a timer of the probe's (a Vehicle's odometry) may be publishing, and a
-        # publish on a context already shut down raises inside the executor's task.
-        self.executor.shutdown()
+        # In this order: the spin thread ends first (a timer of the probe's, a Vehicle's
+        # odometry, may be publishing), then nothing runs while the rest goes.
+        self._stopping.set()
         self._thread.join(timeout=10.0)
+        self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

@@ -215,9 +215,10 @@ def test_executor_stays_responsive_while_planning(probe) -> None:
     """
     context = rclpy.Context()
     rclpy.init(context=context)
+    # No refinement: the search itself fills the deadline (it would get half of it).
     node = RecoveryNode(context=context, parameter_overrides=[
         Parameter('max_generations', value=1000000), Parameter('deadline_s', value=4.0),
-        Parameter('threads', value=1)])
+        Parameter('threads', value=1), Parameter('refine', value=False)])
     node.warm_up()
     arrivals: list = []
     original = node._on_odometry
@@ -246,16 +247,22 @@ def test_executor_stays_responsive_while_planning(probe) -> None:
         assert client.wait_for_services(5.0)
         future = client.get_parameters(['alpha'])
         assert probe.wait_for(future.done, 2.0)
-        assert probe.wait_for(lambda: time.monotonic() - planning_from > 2.5, 5.0)
-        assert states(status)[-1] == 'planning'
-        during = np.diff([t for t in arrivals if t >= planning_from])
+        answered_while_planning = states(status)[-1] == 'planning'
+        # The planning window, from the status: the search's end, not a fixed wait.
+        assert status.wait_for(lambda _: states(status)[-1] != 'planning', 30.0)
+        planning_to = time.monotonic()
+        assert answered_while_planning
+        # Long enough that an executor held by the search would show a gap of over 1 s.
+        assert planning_to - planning_from > 2.0
+        during = np.diff([t for t in arrivals if planning_from <= t <= planning_to])
         assert len(during) > 100
         assert np.max(during) < 1.0, f'largest odometry callback gap {np.max(during):.3f} s'
     finally:
+        # The spinner stops before the node goes: a callback of a destroyed node would raise.
         executor.shutdown()
+        spinner.join(timeout=10.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        spinner.join(timeout=10.0)
 
 
 def plan_messages(inbox) -> list:
