@@ -99,7 +99,8 @@ PARAMETERS: dict[str, tuple] = {
                  'candidate strategy: open-loop policies, re-allocation feedback, tracking of '
                  'each policy), or one forced for tuning and comparison: paper (the '
                  'covariance-selected open-loop policy), top1 (the noiselessly best policy), '
-                 'reallocation, tracking, mpc (the NMPC peer, core/mpc.py).', None, False),
+                 'reallocation, tracking, mpc (the NMPC peer, core/mpc.py); reallocation and '
+                 'mpc fly no policy, so they run no policy search.', None, False),
     'portfolio_mpc': (False, 'Rate the NMPC peer in the auto portfolio too (by its proxy: 0.5 '
                       'to 1 s more CPU per plan, over the 1 s budget on 2 cores).', None,
                       False),
