@@ -105,6 +105,11 @@ class ExecutiveSettings:
     uncertainty: UncertaintyModel = UncertaintyModel()
     portfolio_mpc: bool = False
 
+    @property
+    def searches_policies(self) -> bool:
+        """Return False for a strategy that flies no DE policy (SEARCH_FREE_STRATEGIES)."""
+        return self.strategy not in SEARCH_FREE_STRATEGIES
+
     @classmethod
     def from_values(cls, values: dict | None = None) -> 'ExecutiveSettings':
         """Return the settings of a parameter set (recovery_parameters.PARAMETERS names)."""
@@ -552,7 +557,7 @@ class RecoveryExecutive:
         """Return the planner call for a strategy setting (a snapshot for the worker)."""
         planner = self.planner
         planner_settings = settings.planner
-        if settings.strategy in SEARCH_FREE_STRATEGIES:
+        if not settings.searches_policies:
             planner_settings = dataclasses.replace(
                 planner_settings, refine=False, feedback_seed=False,
                 search=dataclasses.replace(planner_settings.search, max_generations=1))
@@ -573,7 +578,7 @@ class RecoveryExecutive:
 
         self._requests.append(PlanRequest(
             self._job, kind, start_s, reason, self._cancel, compute,
-            searched=self.settings.strategy not in SEARCH_FREE_STRATEGIES))
+            searched=self.settings.searches_policies))
 
     def _start_planning(self, now: float) -> None:
         """Plan from scratch for a new fault set; hold meanwhile."""
