@@ -67,19 +67,22 @@ def scenario_key(row: dict) -> tuple:
                                   'goal_y', 'condition', 'variant', 'seed'))
 
 
+def first_plan_errors(rows, keep) -> list:
+    """Return the first plan's predicted final error, m, of the flown rows that keep(row)."""
+    errors = [extra_fields(row).get('first_plan_error_m') for row in flown(rows) if keep(row)]
+    return [float(e) for e in errors if e is not None and math.isfinite(float(e))]
+
+
 def first_plan_success(rows) -> float:
     """Return the share of usable-fault recovery runs whose first plan was predicted on goal."""
-    errors = [extra_fields(row).get('first_plan_error_m') for row in flown(rows)
-              if row['method'] == 'recovery' and row['fault_type'] in USABLE_FAULTS]
-    errors = [e for e in errors if e is not None and math.isfinite(float(e))]
-    return sum(float(e) <= REACH_RADIUS_M for e in errors) / len(errors) if errors else math.nan
+    errors = first_plan_errors(rows, lambda row: row['method'] == 'recovery' and
+                               row['fault_type'] in USABLE_FAULTS)
+    return sum(e <= REACH_RADIUS_M for e in errors) / len(errors) if errors else math.nan
 
 
 def selected_policy_errors(rows) -> list:
     """Return the first plan's predicted final error of every 'paper' flight, m."""
-    errors = [extra_fields(row).get('first_plan_error_m') for row in flown(rows)
-              if row['method'] == 'paper']
-    return [float(e) for e in errors if e is not None and math.isfinite(float(e))]
+    return first_plan_errors(rows, lambda row: row['method'] == 'paper')
 
 
 def main() -> None:
