@@ -89,6 +89,7 @@ class PlannerSettings:
     # deadline (bench_plan_library.py, cold first plans, 48 of them, slow machine of 16 Dec
     # 2026, 13 to 28 DE generations): noiseless final error p50 / p95 0.0021 / 0.030 m at
     # 0.3, 0.0007 / 0.015 m at 0.5; the DE's share still finds the basin, LM converges in it.
+    # With the inlined kernels (same machine, later that day) 0.5 gave 0.0006 / 0.0059 m.
     refine: bool = True
     refine_share: float = 0.5
     # Seed the search with the re-allocation feedback law flown in the model, projected on
