@@ -23,7 +23,9 @@ entries are loop-invariant scalars. The physics is exactly that of rollout.simul
 hold the two to 1e-9); read that one first.
 """
 
+from collections import OrderedDict
 import math
+import threading
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
@@ -171,14 +173,8 @@ def vehicle_constants(vehicle, faults) -> dict:
     }
 
 
-def model_constants(setup: RolloutSetup) -> dict:
-    """
-    Return the kernel arguments that depend on the setup only, by the kernels' names.
-
-    vehicle_constants(setup.vehicle, setup.faults), and: features (K, F), roles (n,) int64,
-    param_offset (n,) int64 (-1 where not driven), depth_sign (n,), lag (float, the rotor lag
-    of setup.dt), kp, kd (floats, the depth hold).
-    """
+def _model_constants(setup: RolloutSetup) -> dict:
+    """Build model_constants(setup) (uncached)."""
     vehicle = setup.vehicle
     faults = setup.faults
     n = vehicle.thruster_count
@@ -200,6 +196,40 @@ def model_constants(setup: RolloutSetup) -> dict:
     }
 
 
+# model_constants of the latest setups, by identity: a search calls the kernel with one setup
+# for every generation (600 in the default budget), and building the constants again each time
+# cost 1 ms of Python (0.6 s of bench_recovery's 4.7 s, profiled), a quarter of a call.
+# Each entry holds its setup, so that an id is not reused while its entry lives. The lock: the
+# node's worker and control threads both call the kernels.
+_CONSTANTS_CACHE_SIZE = 16
+_constants_cache: OrderedDict = OrderedDict()
+_constants_lock = threading.Lock()
+
+
+def model_constants(setup: RolloutSetup) -> dict:
+    """
+    Return the kernel arguments that depend on the setup only, by the kernels' names.
+
+    vehicle_constants(setup.vehicle, setup.faults), and: features (K, F), roles (n,) int64,
+    param_offset (n,) int64 (-1 where not driven), depth_sign (n,), lag (float, the rotor lag
+    of setup.dt), kp, kd (floats, the depth hold). A setup is immutable, so its constants are
+    built once and shared by the calls that follow: callers must not write to them.
+    """
+    key = id(setup)
+    with _constants_lock:
+        entry = _constants_cache.get(key)
+        if entry is not None and entry[0] is setup:
+            _constants_cache.move_to_end(key)
+            return entry[1]
+    constants = _model_constants(setup)
+    with _constants_lock:
+        _constants_cache[key] = (setup, constants)
+        _constants_cache.move_to_end(key)
+        while len(_constants_cache) > _CONSTANTS_CACHE_SIZE:
+            _constants_cache.popitem(last=False)
+    return constants
+
+
 def perturbation_rows(setup: RolloutSetup, perturbation: ModelPerturbation | None,
                       candidates: int) -> dict:
     """
@@ -210,8 +240,15 @@ def perturbation_rows(setup: RolloutSetup, perturbation: ModelPerturbation | Non
     current in every column.
     """
     if perturbation is None:
-        perturbation = ModelPerturbation.nominal(candidates)
-    elif perturbation.runs != candidates:
+        # The nominal rows without ModelPerturbation's checks (a tenth of a search's calls'
+        # Python time); read-only like its rows, so that the kernels see the same types.
+        ones = np.ones(candidates)
+        ones.setflags(write=False)
+        return {'thrust_scale': ones, 'added_mass_scale': ones, 'damping_scale': ones,
+                'current_ned': np.ascontiguousarray(
+                    np.repeat(np.asarray(setup.current, dtype=float)[:, None], candidates,
+                              axis=1))}
+    if perturbation.runs != candidates:
         raise ValueError(f'perturbation has {perturbation.runs} runs, thetas {candidates} '
                          f'candidates (use ModelPerturbation.tile for common random numbers)')
     current = np.asarray(setup.current, dtype=float) + perturbation.current_ned

@@ -127,6 +127,27 @@ def test_batched_equals_reference_on_the_default_scenario(surge_failure,
     assert quiet.states is None and quiet.commands is None
 
 
+def test_the_kernel_constants_of_one_setup_never_serve_another(surge_failure) -> None:
+    # The kernels keep the constants of the latest setups, by identity (_kernel.model_constants):
+    # more setups than that cache holds, each flown twice far apart, still fly their own
+    # faults, offsets and starts. Setups are made and dropped in the loop, so ids get reused.
+    rng = np.random.default_rng(77)
+    theta = random_thetas(surge_failure, 1, rng)
+    expected = {}
+    for round_ in range(2):
+        for i in range(20):
+            local = np.random.default_rng(i % 3)     # equal faults, other offsets
+            setup = surge_failure.with_changes(
+                faults=random_faults(local, 5), basis_offset=0.5 * i,
+                start=tuple(initial_state(surge_failure.vehicle, position=(0.1 * i, 0.0, 5.0))),
+                driven=None)
+            theta_i = np.resize(theta, (1, setup.parameter_count))
+            cost = batched_rollout(setup, theta_i).cost[0]
+            if round_ == 0:
+                expected[i] = reference_rollout(setup, theta_i[0]).cost
+            assert cost == pytest.approx(expected[i], rel=1e-9, abs=1e-9), i
+
+
 @pytest.mark.parametrize('seed', [0, 1, 2, 3, 4, 5, 6])
 def test_batched_equals_reference_with_random_faults(vehicle, seed: int) -> None:
     rng = np.random.default_rng(seed)
