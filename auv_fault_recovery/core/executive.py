@@ -64,8 +64,8 @@ from auv_fault_recovery.core.disturbance import CurrentEstimator
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
     RecoveryPlan
-from auv_fault_recovery.core.receding_horizon import continued_setup, PlanLibrary, \
-    predict_under_plan, remaining_horizon, shifted_warm_start
+from auv_fault_recovery.core.receding_horizon import continued_setup, on_refined_faults, \
+    PlanLibrary, predict_under_plan, remaining_horizon, shifted_warm_start
 from auv_fault_recovery.core.recovery_parameters import default_values
 from auv_fault_recovery.core.rollout import batched_rollout, hold_commands, RolloutSetup, \
     simulate_step
@@ -199,15 +199,19 @@ class ActivePlan:
 
 
 def predict_flight(plan: RecoveryPlan, setup: RolloutSetup, state: np.ndarray,
-                   plan_time: float, duration: float) -> np.ndarray:
+                   plan_time: float, duration: float,
+                   theta: np.ndarray | None = None) -> np.ndarray:
     """
     Return the state after `duration` s of flying `plan` from plan time `plan_time` on.
 
-    setup: the plan's setup, or one with other faults (a refined estimate). Open loop as
-    receding_horizon.predict_under_plan; a feedback strategy with a fresh copy of its law.
+    setup: the plan's setup, or one with other faults (a refined estimate), with theta the
+    plan's parameters on that setup's driven thrusters (receding_horizon.on_refined_faults;
+    None: plan.theta). Open loop as receding_horizon.predict_under_plan; a feedback strategy
+    with a fresh copy of its law.
     """
     if plan.strategy == 'open_loop':
-        return predict_under_plan(setup, plan.theta, state, plan_time, duration)
+        return predict_under_plan(setup, plan.theta if theta is None else theta, state,
+                                  plan_time, duration)
     law = plan.feedback.controller(setup.vehicle, setup.faults)
     state = np.array(state, dtype=float)
     current = np.array(setup.current)
@@ -633,14 +637,11 @@ class RecoveryExecutive:
             measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
             # The running plan as it will fly: in the current as now estimated, and on the
             # refined fault estimate where that is all that changed.
-            flown = old.with_changes(current=current)
+            flown, theta = old.with_changes(current=current), plan.theta
             if faults != old.faults:
-                try:
-                    flown = flown.with_changes(faults=faults, driven=old.driven)
-                except ValueError:
-                    pass                  # a driven thruster is no longer controllable
+                flown, theta = on_refined_faults(flown, theta, faults)
             start = predict_flight(plan, flown, measured, stamp - plan_start,
-                                   switch_s - stamp)
+                                   switch_s - stamp, theta)
             start[2] = old.start[2]
             horizon = remaining_horizon(mission_end - plan_start, switch_s - plan_start,
                                         setup_args['dt'], min_horizon)
@@ -724,12 +725,9 @@ class RecoveryExecutive:
             return 0.0
         ends = []
         for faults in (plan.setup.faults, self._faults):
-            try:
-                setup = plan.setup.with_changes(faults=faults, driven=plan.setup.driven)
-            except ValueError:
-                return math.inf        # a driven thruster is no longer controllable
+            setup, theta = on_refined_faults(plan.setup, plan.theta, faults)
             ends.append(predict_flight(plan, setup, measured, stamp - active.start_s,
-                                       left)[:2])
+                                       left, theta)[:2])
         return float(np.linalg.norm(ends[1] - ends[0]))
 
 

@@ -58,6 +58,23 @@ def predict_under_plan(setup: RolloutSetup, theta: np.ndarray, state: np.ndarray
     return state
 
 
+def on_refined_faults(setup: RolloutSetup, theta: np.ndarray, faults) -> tuple:
+    """
+    Return (setup, theta) of a running plan as it flies on a refined fault estimate.
+
+    The setup gets the new faults and keeps the thrusters the plan drives, but those no longer
+    controllable (a partial thruster found stuck, one found dead): their rotors follow the
+    fault, not the plan's commands, so their parameters are dropped from theta and they idle
+    in the prediction. Without this, a plan whose driven thruster turned out stuck was
+    predicted on the old estimate: the stuck demo's replan started 0.34 m off its prediction.
+    """
+    controllable = faults.controllable()
+    keep = [i for i, j in enumerate(setup.driven) if controllable[j]]
+    rows = np.asarray(theta, dtype=float).reshape(len(setup.driven), setup.basis.size)
+    refined = setup.with_changes(faults=faults, driven=tuple(setup.driven[i] for i in keep))
+    return refined, rows[keep].ravel()
+
+
 def remaining_horizon(horizon: float, elapsed: float, dt: float, minimum: float) -> float:
     """Return the horizon of a replan: what is left of the plan, at least `minimum`, in dt."""
     left = max(horizon - elapsed, minimum)

@@ -26,7 +26,8 @@ from auv_fault_recovery.core.executive import choose_strategy, ExecutiveSettings
     RecoveryExecutive, run_request, same_failed_thrusters
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery
-from auv_fault_recovery.core.rollout import initial_state
+from auv_fault_recovery.core.receding_horizon import plan_commands
+from auv_fault_recovery.core.rollout import initial_state, simulate_step
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 import pytest
@@ -286,13 +287,25 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     executive.tick(now + 0.15)
     [update] = executive.take_requests()
     assert update.kind == 'update'
-    assert update.reason == \
-        'fault estimate: a thruster the plan drives is no longer controllable'
+    moved = float(update.reason.removeprefix('fault estimate moves the end by ').split()[0])
+    assert moved > 0.1
+    running = executive.active.plan
     plan, failure = run_request(executive, update, now + 0.2)
     executive.on_plan_result(now + 0.2, update, plan, failure)
     executive.tick(update.start_s)
     assert executive.active.plan.setup.faults == stuck and executive.mode == 'executing'
     assert 0 not in executive.active.plan.setup.driven
+    # The update starts where the running plan takes the vehicle with the thruster STUCK: its
+    # commands (thruster 0's included, which a stuck rotor ignores) stepped on the stuck model.
+    old = running.setup
+    state = on_path.copy()
+    for k in range(int(round((update.start_s - now) / old.dt))):
+        command = plan_commands(old, running.theta, now - first.start_s + k * old.dt, state,
+                                old.start[2])
+        state = simulate_step(VEHICLE, stuck, state, command, old.dt)
+    start = np.array(executive.active.plan.setup.start)
+    np.testing.assert_allclose(start[:2], state[:2], rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(start[7:], state[7:], rtol=0.0, atol=1e-9)
 
 
 def test_a_new_thruster_failing_starts_a_fresh_plan_with_a_hold() -> None:
