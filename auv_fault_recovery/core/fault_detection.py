@@ -36,10 +36,11 @@ shared/REFERENCE.md):
   6. estimation, from the raw samples since the test first failed (exponential forgetting with
      time constant `estimation_window_s`), by least squares with a BIC penalty among dead
      (m = 0), partial (m = k e, 0 < k < 1), inverted (m = -k e) and stuck (m = b whatever the
-     command: stuck at command sign(b) sqrt(|b|)). At isolation the report is dead unless a
-     scaled model, and then stuck, is decisively better (DECISIVE_BIC); afterwards the report
-     changes kind on decisive evidence, or value by more than `update_tolerance`, once the
-     change has been selected for `persistence_s`;
+     command: stuck at command sign(b) sqrt(|b|), b the level of the samples taken once the
+     rotor has settled, and reported only once there are such samples). At isolation the
+     report is dead unless a scaled model, and then stuck, is decisively better
+     (DECISIVE_BIC); afterwards the report changes kind on decisive evidence, or value by more
+     than `update_tolerance`, once the change has been selected for `persistence_s`;
   7. clearing: a faulty thruster whose residual stays below `clear_fraction` times the threshold
      for `clear_time_s` of guarded time (hysteresis in level and time), and which the healthy
      model then explains decisively better than the published fault, is healthy again.
@@ -80,6 +81,15 @@ PLAUSIBLE_THRUST_FACTOR = 2.0
 # A published fault kind gives way to another only when the other's BIC is better by this
 # many noise variances: "very strong" evidence on Kass and Raftery's scale (JASA 1995).
 DECISIVE_BIC = 10.0
+# A stuck rotor spins down (or up) to its stuck speed with the rotor lag; the samples of that
+# transient pull the mean thrust toward the speed it had. The stuck command is therefore the
+# level of the samples taken this many rotor time constants after the evidence began (4: the
+# transient is down to e^-4 < 2 %), once there are SETTLED_MIN_SAMPLES of them (weighted;
+# 5 at 50 Hz with 1 N noise on 90 N: 0.005 of max thrust), and the plain mean before. Measured
+# with test_fault_detection.py's data (a thruster commanded at 0.6 to 1 sticking at 0.3): the
+# first stuck report said 0.336 to 0.343 with the plain mean, 0.52 for 0.5, -0.246 for -0.3.
+SETTLED_TIME_CONSTANTS = 4.0
+SETTLED_MIN_SAMPLES = 5.0
 
 # name: (minimum, maximum, description); the bounds are inclusive.
 CONFIG_RANGES = {
@@ -170,21 +180,43 @@ class _Estimate:
 
 
 class _Evidence:
-    """Exponentially weighted sums of (expected, measured) for the least-squares fits."""
+    """
+    Exponentially weighted sums of (expected, measured) for the least-squares fits.
 
-    def __init__(self) -> None:
-        self.reset()
+    Beside them, the level of the measured thrust over the samples taken once the rotor has
+    settled (SETTLED_TIME_CONSTANTS after the evidence began): the value of a stuck fault.
+    """
 
-    def reset(self) -> None:
+    def __init__(self, settle_s: float) -> None:
+        self.settle_s = settle_s
+        self.reset(0.0)
+
+    def reset(self, onset: float) -> None:
+        self.onset = onset
         self.w = self.se = self.sm = self.see = self.smm = self.sme = 0.0
+        self.settled_w = self.settled_sm = 0.0
 
-    def add(self, expected: float, measured: float, decay: float) -> None:
+    def add(self, expected: float, measured: float, decay: float, time: float) -> None:
         self.w = decay * self.w + 1.0
         self.se = decay * self.se + expected
         self.sm = decay * self.sm + measured
         self.see = decay * self.see + expected * expected
         self.smm = decay * self.smm + measured * measured
         self.sme = decay * self.sme + measured * expected
+        settled = time - self.onset >= self.settle_s
+        self.settled_w = decay * self.settled_w + settled
+        self.settled_sm = decay * self.settled_sm + settled * measured
+
+    @property
+    def settled(self) -> bool:
+        """Return True once enough samples were taken after the rotor settled."""
+        return self.settled_w >= SETTLED_MIN_SAMPLES
+
+    def stuck_level(self) -> float:
+        """Return the stuck model's thrust level: the settled samples' mean, once there are."""
+        if self.settled:
+            return self.settled_sm / self.settled_w
+        return self.sm / self.w
 
     def rss_scaled(self, gain: float) -> float:
         """Return the weighted sum of (m - gain e)^2."""
@@ -206,6 +238,7 @@ class _Evidence:
         """
         ratio = self.sme / self.see if self.see > 1e-12 else 0.0
         b = float(np.clip(self.sm / self.w, thrust_low, thrust_high))
+        level = float(np.clip(self.stuck_level(), thrust_low, thrust_high))
         k_partial = float(np.clip(ratio, 0.0, 0.99))
         k_inverted = float(np.clip(-ratio, 0.0, 1.0))
         rss = {'dead': max(self.smm, 0.0), 'partial': self.rss_scaled(k_partial),
@@ -215,8 +248,8 @@ class _Evidence:
         variance = max(min(rss.values()) / max(self.w - 1.0, 1.0), noise_variance,
                        _NOISE_FLOOR ** 2)
         penalty = variance * math.log(max(self.w, math.e))
-        stuck_command = float(np.clip(math.copysign(math.sqrt(abs(b)), b), command_low,
-                                      command_high))
+        stuck_command = float(np.clip(math.copysign(math.sqrt(abs(level)), level),
+                                      command_low, command_high))
         scores = {'dead': (rss['dead'], 0.0),
                   'partial': (rss['partial'] + penalty, k_partial),
                   'inverted': (rss['inverted'] + penalty, k_inverted),
@@ -241,7 +274,7 @@ class FaultDetector:
         self._thrust_low = -np.abs(np.minimum(self._command_min, 0.0)) ** 2
         self._thrust_high = np.maximum(self._command_max, 0.0) ** 2
         self._tau = float(vehicle.thruster_time_constant)
-        self._evidence = [_Evidence() for _ in range(n)]
+        self._evidence = [_Evidence(SETTLED_TIME_CONSTANTS * self._tau) for _ in range(n)]
         self.reset()
 
     # ----------------------------------------------------------------------------------- api
@@ -309,7 +342,7 @@ class FaultDetector:
         self._scores: list = [None] * n
         self._candidate: list = [None] * n
         for evidence in self._evidence:
-            evidence.reset()
+            evidence.reset(0.0)
         self._faults = FaultState.healthy(n)
 
     def update(self, time: float, command: Sequence[float], measured: Sequence[float]) -> bool:
@@ -377,8 +410,8 @@ class FaultDetector:
         for i in range(self._n):
             if self._guard_active(i):
                 self._last_evidence[i] = time
-            changed |= self._step_thruster(i, dt, float(expected_n[i]), float(measured_n[i]),
-                                           decay)
+            changed |= self._step_thruster(i, time, dt, float(expected_n[i]),
+                                           float(measured_n[i]), decay)
         if changed:
             self._faults = self._fault_state()
         return changed
@@ -425,8 +458,8 @@ class FaultDetector:
         level = max(abs(float(self._expected[i])), abs(float(self._measured[i])))
         return level >= self._config.guard
 
-    def _step_thruster(self, i: int, dt: float, expected: float, measured: float,
-                       decay: float) -> bool:
+    def _step_thruster(self, i: int, time: float, dt: float, expected: float,
+                       measured: float, decay: float) -> bool:
         """Advance one thruster's state machine; return True when its published fault changed."""
         if not self._guard_active(i):
             return False   # barely commanded and silent: hold the evidence as it is
@@ -440,8 +473,8 @@ class FaultDetector:
                 return False
             self._state[i] = STATE_SUSPECT
             self._timer[i] = 0.0
-            evidence.reset()
-            evidence.add(expected, measured, decay)
+            evidence.reset(time)
+            evidence.add(expected, measured, decay, time)
             self._estimates[i] = self._estimate(i)
             return self._confirm(i)
         if state == STATE_SUSPECT:
@@ -451,11 +484,11 @@ class FaultDetector:
                 self._estimates[i] = _Estimate('healthy', 1.0)
                 return False
             self._timer[i] += dt
-            evidence.add(expected, measured, decay)
+            evidence.add(expected, measured, decay, time)
             self._estimates[i] = self._estimate(i)
             return self._confirm(i)
         # faulty or clearing
-        evidence.add(expected, measured, decay)
+        evidence.add(expected, measured, decay, time)
         self._estimates[i] = self._estimate(i)
         low = residual < cfg.clear_fraction * threshold
         if state == STATE_FAULTY:
@@ -516,14 +549,19 @@ class FaultDetector:
         """
         scores, variance = self._scores[i]
         margin = DECISIVE_BIC * variance
+        # A stuck command is reported once the rotor has settled (_Evidence), not before: a
+        # report from the transient was 0.04 to 0.05 off, and a recovery flies on it.
+        settled = self._evidence[i].settled
         if current is None:
             kind = 'dead'
             scaled = min(('partial', 'inverted'), key=lambda name: scores[name][0])
-            for candidate in (scaled, 'stuck'):
+            for candidate in (scaled, 'stuck') if settled else (scaled,):
                 if scores[candidate][0] < scores[kind][0] - margin:
                     kind = candidate
         else:
             best = self._estimates[i].kind
+            if best == 'stuck' and not settled:
+                best = current
             kind = best if scores[best][0] < scores[current][0] - margin else current
         value = scores[kind][1]
         if kind in ('partial', 'inverted') and value <= self._config.update_tolerance:

@@ -199,6 +199,25 @@ def test_each_fault_kind_isolated_and_estimated(vehicle: VehicleConfig, thruster
     assert detector.diagnostics()[thruster].state == 'faulty'
 
 
+@pytest.mark.parametrize('value, seed', [(0.3, 1), (0.3, 2), (0.5, 1), (-0.3, 0)])
+def test_the_first_stuck_report_is_the_settled_rotor_not_its_spin_down(
+        vehicle: VehicleConfig, value: float, seed: int) -> None:
+    # Commanded at 0.6 to 1, the rotor spins down to its stuck speed with the rotor lag; a
+    # value from those samples was 0.04 to 0.05 off (0.343 for 0.3), and a recovery flies on it.
+    thruster = seed % 2
+    fault = FaultState.healthy(N).with_fault(thruster, kind='stuck', value=value)
+    detector = FaultDetector(vehicle)
+    changes = run(detector, thruster_data(
+        vehicle, smooth_commands(vehicle, seed=10 + seed, low=0.6, signs=np.ones(N)),
+        fault_from(FAULT_START, fault), FAULT_START + 8.0, seed=seed))
+    stuck = [(t, state.stuck_command[thruster]) for t, state in changes
+             if state.kind(thruster) == 'stuck']
+    assert stuck, 'never reported stuck'
+    first_t, first_value = stuck[0]
+    assert first_value == pytest.approx(value, abs=0.02)
+    assert first_t <= FAULT_START + 2.0
+
+
 def test_stuck_thruster_found_while_commanded_nothing(vehicle: VehicleConfig) -> None:
     """Thrust nobody asked for is evidence too: the guard looks at the measured thrust."""
     stuck = FaultState.healthy(N).with_fault(2, kind='stuck', value=0.5)
