@@ -81,13 +81,17 @@ PLAUSIBLE_THRUST_FACTOR = 2.0
 # A published fault kind gives way to another only when the other's BIC is better by this
 # many noise variances: "very strong" evidence on Kass and Raftery's scale (JASA 1995).
 DECISIVE_BIC = 10.0
-# A stuck rotor spins down (or up) to its stuck speed with the rotor lag; the samples of that
-# transient pull the mean thrust toward the speed it had. The stuck command is therefore the
-# level of the samples taken this many rotor time constants after the evidence began (4: the
-# transient is down to e^-4 < 2 %), once there are SETTLED_MIN_SAMPLES of them (weighted;
-# 5 at 50 Hz with 1 N noise on 90 N: 0.005 of max thrust), and the plain mean before. Measured
-# with test_fault_detection.py's data (a thruster commanded at 0.6 to 1 sticking at 0.3): the
-# first stuck report said 0.336 to 0.343 with the plain mean, 0.52 for 0.5, -0.246 for -0.3.
+# A stuck rotor spins down (or up) to its stuck speed with the rotor lag. Those samples fit no
+# fault model: they pull the stuck level toward the speed the rotor had, and they inflate the
+# fits' noise variance, in whose units every BIC margin is counted. So the fits use the
+# samples taken this many rotor time constants after the test first failed (4: the transient
+# is down to e^-4 < 2 %) once there are SETTLED_MIN_SAMPLES of them (weighted; 5 at 50 Hz, with
+# 1 N of noise on 90 N their mean is within 0.005 of max thrust), all samples before; and a
+# stuck fault is reported only from then on. Measured with test_fault_detection.py's data (a
+# thruster commanded at 0.6 to 1 that sticks): with all samples, the first stuck report said
+# 0.336 to 0.343 for 0.3, 0.52 for 0.5 and -0.246 for -0.3, and -0.3 was first reported dead,
+# then inverted, dead and inverted again for 5 to 6.5 s (the fits' variance stayed at 2e-3,
+# 17 times the noise's, for seconds).
 SETTLED_TIME_CONSTANTS = 4.0
 SETTLED_MIN_SAMPLES = 5.0
 
@@ -179,44 +183,23 @@ class _Estimate:
     value: float     # efficiency (dead 0, partial k, inverted |k|) or the stuck command
 
 
-class _Evidence:
-    """
-    Exponentially weighted sums of (expected, measured) for the least-squares fits.
+class _Sums:
+    """Exponentially weighted sums of (expected, measured) for the least-squares fits."""
 
-    Beside them, the level of the measured thrust over the samples taken once the rotor has
-    settled (SETTLED_TIME_CONSTANTS after the evidence began): the value of a stuck fault.
-    """
-
-    def __init__(self, settle_s: float) -> None:
-        self.settle_s = settle_s
-        self.reset(0.0)
-
-    def reset(self, onset: float) -> None:
-        self.onset = onset
+    def __init__(self) -> None:
         self.w = self.se = self.sm = self.see = self.smm = self.sme = 0.0
-        self.settled_w = self.settled_sm = 0.0
 
-    def add(self, expected: float, measured: float, decay: float, time: float) -> None:
+    def add(self, expected: float, measured: float, decay: float) -> None:
         self.w = decay * self.w + 1.0
         self.se = decay * self.se + expected
         self.sm = decay * self.sm + measured
         self.see = decay * self.see + expected * expected
         self.smm = decay * self.smm + measured * measured
         self.sme = decay * self.sme + measured * expected
-        settled = time - self.onset >= self.settle_s
-        self.settled_w = decay * self.settled_w + settled
-        self.settled_sm = decay * self.settled_sm + settled * measured
 
-    @property
-    def settled(self) -> bool:
-        """Return True once enough samples were taken after the rotor settled."""
-        return self.settled_w >= SETTLED_MIN_SAMPLES
-
-    def stuck_level(self) -> float:
-        """Return the stuck model's thrust level: the settled samples' mean, once there are."""
-        if self.settled:
-            return self.settled_sm / self.settled_w
-        return self.sm / self.w
+    def decay(self, decay: float) -> None:
+        self.w, self.se, self.sm = decay * self.w, decay * self.se, decay * self.sm
+        self.see, self.smm, self.sme = decay * self.see, decay * self.smm, decay * self.sme
 
     def rss_scaled(self, gain: float) -> float:
         """Return the weighted sum of (m - gain e)^2."""
@@ -238,7 +221,6 @@ class _Evidence:
         """
         ratio = self.sme / self.see if self.see > 1e-12 else 0.0
         b = float(np.clip(self.sm / self.w, thrust_low, thrust_high))
-        level = float(np.clip(self.stuck_level(), thrust_low, thrust_high))
         k_partial = float(np.clip(ratio, 0.0, 0.99))
         k_inverted = float(np.clip(-ratio, 0.0, 1.0))
         rss = {'dead': max(self.smm, 0.0), 'partial': self.rss_scaled(k_partial),
@@ -248,13 +230,51 @@ class _Evidence:
         variance = max(min(rss.values()) / max(self.w - 1.0, 1.0), noise_variance,
                        _NOISE_FLOOR ** 2)
         penalty = variance * math.log(max(self.w, math.e))
-        stuck_command = float(np.clip(math.copysign(math.sqrt(abs(level)), level),
-                                      command_low, command_high))
+        stuck_command = float(np.clip(math.copysign(math.sqrt(abs(b)), b), command_low,
+                                      command_high))
         scores = {'dead': (rss['dead'], 0.0),
                   'partial': (rss['partial'] + penalty, k_partial),
                   'inverted': (rss['inverted'] + penalty, k_inverted),
                   'stuck': (rss['stuck'] + 2.0 * penalty, stuck_command)}
         return scores, variance
+
+
+class _Evidence:
+    """
+    A thruster's evidence since its test first failed (the onset): two sets of sums.
+
+    All the samples, and those taken once a stuck rotor would have settled (SETTLED_TIME_
+    CONSTANTS after the onset). The fits use the settled ones as soon as there are enough:
+    a stuck rotor's spin-down is no sample of any fault model, and kept in, it both pulls the
+    stuck level toward the speed the rotor had and inflates the fits' noise variance, so that
+    no model is decisively better for seconds.
+    """
+
+    def __init__(self, settle_s: float) -> None:
+        self.settle_s = settle_s
+        self.reset(0.0)
+
+    def reset(self, onset: float) -> None:
+        self.onset = onset
+        self.all = _Sums()
+        self.late = _Sums()
+
+    def add(self, expected: float, measured: float, decay: float, time: float) -> None:
+        self.all.add(expected, measured, decay)
+        if time - self.onset >= self.settle_s:
+            self.late.add(expected, measured, decay)
+        else:
+            self.late.decay(decay)
+
+    @property
+    def settled(self) -> bool:
+        """Return True once enough samples were taken after the rotor settled."""
+        return self.late.w >= SETTLED_MIN_SAMPLES
+
+    @property
+    def sums(self) -> _Sums:
+        """Return the sums the fits use: the settled samples' once there are enough."""
+        return self.late if self.settled else self.all
 
 
 class FaultDetector:
@@ -402,9 +422,15 @@ class FaultDetector:
             return False   # the prediction is still converging from its start
         decay = math.exp(-dt / cfg.estimation_window_s)
         raw_residual = measured_n - expected_n
-        healthy = np.array([state == STATE_HEALTHY for state in self._state])
+        # The noise variance of a healthy thruster, from the samples within the detection
+        # threshold only: a failure's first samples come while the filtered residual is still
+        # rising to the threshold (the thruster still healthy), and they had put the variance,
+        # the unit of every BIC margin, at 17 to 85 times the noise's (2e-3 and 1e-2 against
+        # 1.2e-4 for 1 N on 90 N), so that no fault model was decisively better for seconds.
+        quiet = np.array([state == STATE_HEALTHY and abs(raw_residual[i]) <= self._threshold(i)
+                          for i, state in enumerate(self._state)])
         self._noise_variance = np.where(
-            healthy, decay * self._noise_variance + (1.0 - decay) * raw_residual ** 2,
+            quiet, decay * self._noise_variance + (1.0 - decay) * raw_residual ** 2,
             self._noise_variance)
         changed = False
         for i in range(self._n):
@@ -521,13 +547,13 @@ class FaultDetector:
         evidence = self._evidence[i]
         if published.kind == 'stuck':
             b = abs(published.value) * published.value
-            rss_fault = evidence.rss_constant(b)
+            rss_fault = evidence.sums.rss_constant(b)
         else:
             gain = {'dead': 0.0, 'partial': published.value,
                     'inverted': -published.value}[published.kind]
-            rss_fault = evidence.rss_scaled(gain)
+            rss_fault = evidence.sums.rss_scaled(gain)
         _, variance = self._scores[i]
-        return evidence.rss_scaled(1.0) < rss_fault - DECISIVE_BIC * variance
+        return evidence.sums.rss_scaled(1.0) < rss_fault - DECISIVE_BIC * variance
 
     def _confirm(self, i: int) -> bool:
         """Isolate a suspect thruster once its evidence has lasted long enough."""
@@ -596,7 +622,7 @@ class FaultDetector:
 
     def _estimate(self, i: int) -> _Estimate:
         """Fit the fault models to the thruster's evidence; return the best by BIC."""
-        scores, variance = self._evidence[i].fits(
+        scores, variance = self._evidence[i].sums.fits(
             float(self._thrust_low[i]), float(self._thrust_high[i]),
             float(self._command_min[i]), float(self._command_max[i]),
             float(self._noise_variance[i]))

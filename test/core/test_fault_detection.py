@@ -199,11 +199,14 @@ def test_each_fault_kind_isolated_and_estimated(vehicle: VehicleConfig, thruster
     assert detector.diagnostics()[thruster].state == 'faulty'
 
 
-@pytest.mark.parametrize('value, seed', [(0.3, 1), (0.3, 2), (0.5, 1), (-0.3, 0)])
+@pytest.mark.parametrize('value, seed', [(0.3, 1), (0.3, 2), (0.5, 1), (-0.3, 0), (-0.3, 1),
+                                         (-0.3, 2)])
 def test_the_first_stuck_report_is_the_settled_rotor_not_its_spin_down(
         vehicle: VehicleConfig, value: float, seed: int) -> None:
     # Commanded at 0.6 to 1, the rotor spins down to its stuck speed with the rotor lag; a
-    # value from those samples was 0.04 to 0.05 off (0.343 for 0.3), and a recovery flies on it.
+    # value from those samples was 0.04 to 0.05 off (0.343 for 0.3), and a recovery flies on
+    # it. Those samples, and a failure's first ones in the noise variance, also kept -0.3 from
+    # being told from dead and inverted for 5 to 6.5 s.
     thruster = seed % 2
     fault = FaultState.healthy(N).with_fault(thruster, kind='stuck', value=value)
     detector = FaultDetector(vehicle)
@@ -215,7 +218,7 @@ def test_the_first_stuck_report_is_the_settled_rotor_not_its_spin_down(
     assert stuck, 'never reported stuck'
     first_t, first_value = stuck[0]
     assert first_value == pytest.approx(value, abs=0.02)
-    assert first_t <= FAULT_START + 2.0
+    assert first_t <= FAULT_START + 2.5
 
 
 def test_stuck_thruster_found_while_commanded_nothing(vehicle: VehicleConfig) -> None:
