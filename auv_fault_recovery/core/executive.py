@@ -674,7 +674,7 @@ class RecoveryExecutive:
             if moved > threshold:
                 reason = f'fault estimate moves the end by {moved:.2f} m' \
                     if math.isfinite(moved) else \
-                    'fault estimate: a thruster the plan drives is no longer controllable'
+                    'fault estimate refined (no odometry to predict its effect from)'
                 self._start_replan(now, reason, kind='update')
                 return
             self._log('info', f'fault estimate moves the end by {moved:.3f} m: no replan')
