@@ -62,6 +62,7 @@ from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core import portfolio
 from auv_fault_recovery.core.disturbance import CurrentEstimator
 from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.feedback import FeedbackGains, PlanarAllocation
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings, RecoveryInfeasible, \
     RecoveryPlan
 from auv_fault_recovery.core.receding_horizon import continued_setup, on_refined_faults, \
@@ -294,6 +295,7 @@ class RecoveryExecutive:
         self._odometry: tuple | None = None        # (stamp_s, state vector)
         self._goal: np.ndarray | None = None
         self._faults = FaultState.healthy(self._n)
+        self._holds_position = True
         self.mode = 'idle'
         self.reason = self._idle_reason()
         self.mode_since_s = math.nan     # node-clock time of the event that set the mode
@@ -390,6 +392,15 @@ class RecoveryExecutive:
         kinds = {self.vehicle.thruster_names[i]: faults.kind(i) for i in range(self._n)
                  if faults.kind(i) != 'healthy'}
         self._log('warn', f'fault set changed: {kinds or "all healthy"}')
+        # Whether the vehicle can stop on a point at all: not when a stuck thruster pushes
+        # across the only direction the thrusters left can push (the sway thruster stuck).
+        # Then every strategy circles the goal (0.2 to 0.9 m off in the scenario matrix) and
+        # reaches it only in passing; the operator should know that before trusting a hold.
+        holds = PlanarAllocation(self.vehicle, faults, FeedbackGains().rcond).holds_position
+        if not holds and self._holds_position:
+            self._log('warn', 'no thruster left can oppose the stuck thrust in the plane: the '
+                      'vehicle cannot stop on the goal and will circle near it')
+        self._holds_position = holds
         if faults.is_healthy:
             self._cancel_job()
             self._estimator = None
@@ -500,7 +511,8 @@ class RecoveryExecutive:
                    'replanning': self.busy(), 'last_replan_reason': self._last_replan_reason,
                    **self._progress, 'time_s': now,
                    'distance_to_goal_m': self.distance_to_goal(),
-                   'current_estimate_ned': self.current_estimate().tolist()}
+                   'current_estimate_ned': self.current_estimate().tolist(),
+                   'holds_position': self._holds_position}
         if self._estimator is not None:
             payload['current_std_ned'] = self._estimator.std.tolist()
         if self._active is not None:

@@ -255,7 +255,7 @@ class PlanarAllocation:
         if self.mode == MODE_STEERED:
             d = self.direction
             across = d[0] * self.stuck_wrench[1] - d[1] * self.stuck_wrench[0]
-            return abs(across) <= 1e-9 * max(1.0, float(np.abs(self.stuck_wrench).max()))
+            return bool(abs(across) <= 1e-9 * max(1.0, float(np.abs(self.stuck_wrench).max())))
         return False
 
     @property

@@ -427,3 +427,21 @@ def test_a_new_goal_is_taken_up_by_a_replan_and_after_done_by_a_new_plan() -> No
     executive.on_goal(executive.active.end_s + 1.5, GOAL)
     assert executive.mode == 'planning'
     assert [r.kind for r in executive.take_requests()] == ['plan']
+
+
+def test_the_status_says_whether_the_vehicle_can_stop_on_the_goal() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    assert executive.status(0.0)['holds_position'] is True
+    # surge_port dead: the sway thruster and the other surge thruster still stop it anywhere.
+    executive.on_faults(0.0, DEAD)
+    assert executive.status(0.0)['holds_position'] is True
+    assert not any('cannot stop' in line for line in logs(executive))
+    # The sway thruster stuck at 0.3: 8.1 N across the only direction left (body x): it
+    # cannot stop, once, with a warning; the sway thruster dead instead: it can (it turns).
+    executive.on_faults(0.1, FaultState.healthy(N).with_fault(4, kind='stuck', value=0.3))
+    assert executive.status(0.1)['holds_position'] is False
+    assert sum('cannot stop on the goal' in line for line in logs(executive)) == 1
+    executive.on_faults(0.2, FaultState.healthy(N).with_fault(4, kind='stuck', value=0.35))
+    assert not any('cannot stop' in line for line in logs(executive))
+    executive.on_faults(0.3, FaultState.with_dead(N, [4]))
+    assert executive.status(0.3)['holds_position'] is True
