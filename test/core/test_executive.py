@@ -19,6 +19,7 @@ Time is injected: every event carries its node-clock time, and plan requests are
 (the real planner, on a short horizon and a small budget, so each plan takes milliseconds).
 """
 
+import dataclasses
 import math
 
 from auv_fault_recovery.core import dynamics
@@ -27,7 +28,7 @@ from auv_fault_recovery.core.executive import choose_strategy, ExecutiveSettings
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery
 from auv_fault_recovery.core.receding_horizon import plan_commands
-from auv_fault_recovery.core.rollout import initial_state, simulate_step
+from auv_fault_recovery.core.rollout import initial_state, reference_rollout, simulate_step
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 import pytest
@@ -445,3 +446,180 @@ def test_the_status_says_whether_the_vehicle_can_stop_on_the_goal() -> None:
     assert not any('cannot stop' in line for line in logs(executive))
     executive.on_faults(0.3, FaultState.with_dead(N, [4]))
     assert executive.status(0.3)['holds_position'] is True
+
+
+def events(executive: RecoveryExecutive) -> list:
+    return executive.take_events()
+
+
+@pytest.mark.parametrize('kind_of_change', ['period', 'update'])
+def test_a_replan_or_an_update_found_infeasible_fails_the_recovery(kind_of_change) -> None:
+    partial = FaultState.healthy(N).with_fault(0, kind='partial', value=0.5)
+    executive = started(replan_period_s=1.0 if kind_of_change == 'period' else 0.0,
+                        replan_deviation_m=0.1)
+    executive.on_faults(0.0, partial)
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 1.0
+    if kind_of_change == 'update':
+        executive.on_faults(now, FaultState.healthy(N).with_fault(0, kind='stuck', value=0.3))
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    assert replan.kind == ('replan' if kind_of_change == 'period' else 'update')
+    events(executive)
+    executive.on_plan_result(now + 0.5, replan, None, 'infeasible: nothing steers')
+    assert executive.mode == 'failed' and executive.reason == 'infeasible: nothing steers'
+    assert executive.mode_since_s == now + 0.5
+    seen = events(executive)
+    assert ('log', 'error', 'status failed: infeasible: nothing steers') in seen
+    assert ('status',) in seen
+    assert executive.tick(now + 0.6) is not None and not executive.take_requests()
+
+
+def test_a_failed_replan_warns_and_republishes_the_status() -> None:
+    executive = started(replan_period_s=1.0)
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 1.0
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    events(executive)
+    executive.on_plan_result(now + 0.5, replan, None, 'planning error: test')
+    seen = events(executive)
+    assert ('log', 'warn', 'replan failed, the running plan goes on: planning error: test') \
+        in seen
+    assert ('status',) in seen and executive.mode == 'executing'
+
+
+def test_a_result_of_a_cancelled_request_is_dropped() -> None:
+    executive = started(replan_period_s=1.0)
+    [first] = complete(executive, 0.1)
+    running = executive.active
+    now = first.start_s + 1.0
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    replan.cancel.set()          # the same job, but called off (a newer fault set, shutdown)
+    plan, failure = run_request(executive, replan, now + 0.2)
+    executive.on_plan_result(now + 0.2, replan, plan, failure)
+    executive.tick(replan.start_s + 0.1)
+    assert executive.active is running
+
+
+def test_the_first_plan_flies_as_a_plan_and_a_replan_as_a_replan() -> None:
+    executive = started(replan_period_s=1.0)
+    [first] = complete(executive, 0.1)
+    assert executive.active.kind == 'plan' and executive.active.realtime is False
+    seen = events(executive)
+    assert [e for e in seen if e[0] == 'plan'] == [('plan', executive.active)]
+    assert executive.mode == 'executing' and executive.mode_since_s == 0.1
+    assert executive.reason == f'plan starts at t = {first.start_s:.2f} s'
+    ready = [e for e in seen if e[0] == 'log' and e[2].startswith('plan ready')]
+    assert ready and ready[0][1] == 'info'
+    now = first.start_s + 1.0
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    executive.on_plan_result(now + 0.2, replan, *run_request(executive, replan, now + 0.2))
+    executive.tick(replan.start_s)
+    assert executive.active.kind == 'replan' and executive.active.realtime is False
+    assert executive.status(replan.start_s)['replans'] == 1
+
+
+def test_the_status_carries_the_state_the_plan_and_the_estimates() -> None:
+    executive = started()
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 0.5
+    here = rest_state()
+    here[:2] = (0.5, -0.2)
+    executive.on_odometry(now, here)
+    status = executive.status(now)
+    plan = executive.active.plan
+    assert status['state'] == 'executing' and status['since_s'] == 0.1
+    assert status['reason'] == f'plan starts at t = {first.start_s:.2f} s'
+    assert status['faults'] == ['dead'] + ['healthy'] * (N - 1)
+    assert status['plan_start_s'] == first.start_s and status['replans'] == 0
+    assert status['replanning'] is False and status['time_s'] == now
+    assert status['distance_to_goal_m'] == pytest.approx(math.hypot(2.0 - 0.5, 0.2))
+    assert status['current_estimate_ned'] == [0.0, 0.0, 0.0]
+    assert len(status['current_std_ned']) == 3 and status['current_std_ned'][0] > 0.0
+    assert status['selected_rank'] == plan.selected_rank
+    assert status['plan_time_s'] == pytest.approx(now - first.start_s)
+    assert status['strategy'] == plan.strategy == 'open_loop'
+    assert status['strategy_label'] == plan.strategy_label
+
+
+def test_a_goal_moved_while_flying_replans_to_it() -> None:
+    executive = started()
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 0.5
+    executive.on_goal(now, GOAL + np.array([0.0, 0.5, 0.0]))
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    assert replan.reason == 'new goal'
+    plan, failure = run_request(executive, replan, now)
+    assert plan.setup.target == (2.0, 0.5)
+
+
+def test_the_period_counts_from_the_first_plan_then_from_the_last_replan() -> None:
+    executive = started(replan_period_s=2.0)
+    [first] = complete(executive, 0.1)
+    executive.tick(first.start_s + 1.9)
+    assert not executive.take_requests()
+    executive.tick(first.start_s + 2.0)
+    [replan] = executive.take_requests()
+    assert replan.reason == 'period'
+    asked = first.start_s + 2.0
+    executive.on_plan_result(asked + 0.1, replan, *run_request(executive, replan, asked))
+    executive.tick(replan.start_s)
+    executive.tick(asked + 1.9)
+    assert not executive.take_requests()
+    executive.tick(asked + 2.0)
+    assert [r.reason for r in executive.take_requests()] == ['period']
+
+
+def test_every_parameter_reaches_its_setting() -> None:
+    # Values unlike the defaults, so that a parameter dropped on the way (left at the
+    # setting's default) or swapped with another shows.
+    values = {'alpha': 0.3, 'n_top': 4, 'noise_runs': 7, 'noise_std': 0.07, 'near_m': 0.3,
+              'horizon_s': 20.0, 'dt_s': 0.2, 'velocity_weight': 40.0, 'tolerance_m': 0.03,
+              'fourier_order': 2, 'population_factor': 1.5, 'mutation_min': 0.6,
+              'mutation_max': 0.7, 'crossover': 0.5, 'max_generations': 77, 'deadline_s': 0.6,
+              'refine': False, 'feedback_seed': False, 'start_margin_s': 0.3,
+              'min_separation_m': 0.15, 'covariance_metric': 'trace', 'seed': 11,
+              'threads': 2, 'replan_period_s': 3.0, 'replan_deviation_m': 0.2,
+              'replan_end_error_m': 0.25, 'min_replan_horizon_s': 5.0, 'warm_start': False,
+              'strategy': 'tracking', 'portfolio_mpc': True, 'uncertainty_damping_std': 0.11,
+              'uncertainty_thrust_std': 0.12, 'uncertainty_added_mass_std': 0.13,
+              'uncertainty_current_std': 0.04}
+    s = ExecutiveSettings.from_values(values)
+    search = s.planner.search
+    assert (search.population_factor, search.islands, search.mutation, search.crossover,
+            search.max_generations, search.deadline_s, search.seed) == \
+        (1.5, 4, (0.6, 0.7), 0.5, 77, 0.6, 11)
+    p = s.planner
+    assert (p.top_n, p.min_separation_m, p.noise_runs, p.noise_std, p.noise_seed, p.alpha,
+            p.covariance_metric, p.near_m, p.threads, p.refine, p.feedback_seed) == \
+        (4, 0.15, 7, 0.07, 11, 0.3, 'trace', 0.3, 2, False, False)
+    assert dict(s.setup_args) == {'horizon': 20.0, 'dt': 0.2, 'velocity_weight': 40.0,
+                                  'tolerance': 0.03, 'basis_order': 2}
+    assert (s.deadline_s, s.start_margin_s, s.replan_period_s, s.replan_deviation_m,
+            s.replan_end_error_m, s.min_replan_horizon_s, s.warm_start, s.strategy,
+            s.portfolio_mpc) == (0.6, 0.3, 3.0, 0.2, 0.25, 5.0, False, 'tracking', True)
+    u = s.uncertainty
+    assert (u.damping_std, u.thrust_std, u.added_mass_std, u.current_std) == \
+        (0.11, 0.12, 0.13, 0.04)
+
+
+def test_paper_flies_the_selected_policy_and_top1_the_noiselessly_best() -> None:
+    plan = plan_recovery(started().take_requests()[0].run().setup,
+                         settings(n_top=3, refine=False).planner)
+    assert len(plan.candidate_thetas) >= 2
+    # The selection made the second candidate (rank 2), as the covariance analysis can.
+    second = dataclasses.replace(plan, theta=plan.candidate_thetas[1].copy(),
+                                 table=dataclasses.replace(plan.table, selected=1))
+    assert second.selected_rank == 2
+    paper = choose_strategy(second, settings(strategy='paper'))
+    np.testing.assert_array_equal(paper.theta, plan.candidate_thetas[1])
+    assert paper.strategy_label == 'policy 2' and paper.strategy == 'open_loop'
+    top1 = choose_strategy(second, settings(strategy='top1'))
+    np.testing.assert_array_equal(top1.theta, plan.candidate_thetas[0])
+    assert top1.strategy_label == 'policy 1' and top1.selected_rank == 1
+    flown = reference_rollout(plan.setup, plan.candidate_thetas[0])
+    np.testing.assert_allclose(top1.predicted_states, flown.states, atol=1e-9)
