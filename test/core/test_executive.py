@@ -24,11 +24,12 @@ import math
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.executive import choose_strategy, ExecutiveSettings, \
-    RecoveryExecutive, run_request, same_failed_thrusters
+    predict_hold, RecoveryExecutive, run_request, same_failed_thrusters
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.planner import plan_recovery
 from auv_fault_recovery.core.receding_horizon import plan_commands
-from auv_fault_recovery.core.rollout import initial_state, reference_rollout, simulate_step
+from auv_fault_recovery.core.rollout import hold_commands, initial_state, reference_rollout, \
+    simulate_step
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 import pytest
@@ -623,3 +624,68 @@ def test_paper_flies_the_selected_policy_and_top1_the_noiselessly_best() -> None
     assert top1.strategy_label == 'policy 1' and top1.selected_rank == 1
     flown = reference_rollout(plan.setup, plan.candidate_thetas[0])
     np.testing.assert_allclose(top1.predicted_states, flown.states, atol=1e-9)
+
+
+class RecordingPlanner:
+    """plan_recovery, keeping what each call was given."""
+
+    def __init__(self) -> None:
+        self.calls = []
+
+    def __call__(self, setup, planner_settings, **kwargs):
+        self.calls.append((setup, planner_settings, kwargs))
+        return plan_recovery(setup, planner_settings, **kwargs)
+
+
+def test_the_planner_gets_the_requests_cancel_progress_and_warm_start() -> None:
+    recording = RecordingPlanner()
+    executive = RecoveryExecutive(VEHICLE, settings(), planner=recording)
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, DEAD)
+    [request] = executive.take_requests()
+    reports = []
+    executive.on_plan_result(0.1, request, request.run(reports.append))
+    setup, planner_settings, kwargs = recording.calls[0]
+    assert kwargs['cancel'] is request.cancel and kwargs['initial'] is None
+    assert reports and reports[-1].generation == planner_settings.search.max_generations
+    assert planner_settings.refine is True and planner_settings.feedback_seed is True
+    assert setup.horizon == SMALL['horizon_s']              # the settings' setup arguments
+    first_theta = executive.active.plan.theta
+    # The same fault set again later, from a new start: a fresh plan, warm from the library.
+    executive.on_faults(1.0, FaultState.with_dead(N, [4]))
+    executive.take_requests()
+    executive.on_faults(2.0, DEAD)
+    [again] = executive.take_requests()
+    again.run()
+    np.testing.assert_array_equal(recording.calls[-1][2]['initial'], [first_theta])
+
+
+def test_a_token_search_neither_refines_nor_seeds() -> None:
+    recording = RecordingPlanner()
+    executive = RecoveryExecutive(VEHICLE, settings(strategy='reallocation'), planner=recording)
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, DEAD)
+    executive.take_requests()[0].run()
+    planner_settings = recording.calls[0][1]
+    assert planner_settings.refine is False and planner_settings.feedback_seed is False
+    assert planner_settings.search.max_generations == 1
+
+
+def test_the_hold_predicted_from_a_late_odometry_stamp() -> None:
+    # Odometry 0.4 s old when the fault comes: the hold is predicted from its stamp.
+    executive = RecoveryExecutive(VEHICLE, settings())
+    moving = initial_state(VEHICLE, position=(0.0, 0.0, 5.0), velocity=(0.4, 0, 0, 0, 0, 0))
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.2, moving)
+    executive.on_faults(0.6, DEAD)
+    [request] = executive.take_requests()
+    setup = request.run().setup
+    expected = predict_hold(VEHICLE, DEAD, moving, request.start_s - 0.2, setup.dt)
+    np.testing.assert_allclose(setup.start[:2], expected[:2], atol=1e-12)
+    # Meanwhile the vertical thrusters hold the depth measured at the fault (5 m).
+    command = executive.tick(0.7)
+    hold = hold_commands(VEHICLE, DEAD, moving, 5.0)
+    vertical = list(VEHICLE.indices_in_group('vertical'))
+    np.testing.assert_allclose(command[vertical], hold[vertical])
