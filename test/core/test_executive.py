@@ -125,7 +125,9 @@ def test_hold_then_the_plan_on_its_step_grid_then_done() -> None:
                                    plan.driven_commands(k * plan.setup.dt))
         assert command[0] == 0.0           # the dead thruster is never commanded
     np.testing.assert_array_equal(executive.tick(start + plan.setup.horizon), np.zeros(N))
-    assert executive.mode == 'done'
+    assert executive.mode == 'done' and executive.mode_since_s == start + plan.setup.horizon
+    assert executive.reason == \
+        f'plan finished; distance to goal {executive.distance_to_goal():.3f} m'
 
 
 def test_a_plan_for_a_cancelled_job_is_dropped_and_the_new_one_flies() -> None:
@@ -572,7 +574,12 @@ def test_the_period_counts_from_the_first_plan_then_from_the_last_replan() -> No
     executive.tick(asked + 1.9)
     assert not executive.take_requests()
     executive.tick(asked + 2.0)
-    assert [r.reason for r in executive.take_requests()] == ['period']
+    [second] = executive.take_requests()
+    assert second.reason == 'period'
+    executive.on_plan_result(asked + 2.1, second, *run_request(executive, second, asked + 2.0))
+    executive.tick(second.start_s)
+    assert executive.status(second.start_s)['replans'] == 2
+    assert [event[0] for event in events(executive)].count('plan') == 3   # plan, 2 replans
 
 
 def test_every_parameter_reaches_its_setting() -> None:
