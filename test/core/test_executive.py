@@ -30,6 +30,7 @@ from auv_fault_recovery.core.planner import plan_recovery
 from auv_fault_recovery.core.receding_horizon import plan_commands
 from auv_fault_recovery.core.rollout import hold_commands, initial_state, reference_rollout, \
     simulate_step
+from auv_fault_recovery.core.search import SearchProgress
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 import pytest
@@ -696,3 +697,28 @@ def test_the_hold_predicted_from_a_late_odometry_stamp() -> None:
     hold = hold_commands(VEHICLE, DEAD, moving, 5.0)
     vertical = list(VEHICLE.indices_in_group('vertical'))
     np.testing.assert_allclose(command[vertical], hold[vertical])
+
+
+def test_the_search_progress_of_the_current_job_shows_while_planning() -> None:
+    executive = started()
+    [request] = executive.take_requests()
+    report = SearchProgress(generation=7, best_cost=12.5, evaluations=560, elapsed_s=0.3)
+    executive.on_progress(request.job - 1, report)           # an older job's: ignored
+    assert 'generation' not in executive.status(0.05)
+    executive.on_progress(request.job, report)
+    status = executive.status(0.05)
+    assert (status['generation'], status['best_cost'], status['evaluations'],
+            status['elapsed_s']) == (7, 12.5, 560, 0.3)
+    executive.on_plan_result(0.1, request, *run_request(executive, request, 0.1))
+    assert 'generation' not in executive.status(0.1)          # executing: no search running
+
+
+def test_a_goal_is_logged_and_restates_the_idle_reason() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    executive.on_odometry(0.0, rest_state())
+    events(executive)
+    executive.on_goal(0.5, np.array([1.0, -2.0, 5.0]))
+    seen = events(executive)
+    assert ('log', 'info', 'goal (1.00, -2.00, 5.00) m NED') in seen
+    assert executive.mode == 'idle' and executive.reason.endswith('ready (odometry and goal '
+                                                                  'received)')
