@@ -45,6 +45,10 @@ SMALL = {'horizon_s': 10.0, 'max_generations': 20, 'noise_runs': 4, 'n_top': 2,
          'strategy': 'paper'}
 
 
+SMALL_DEADLINE = ExecutiveSettings.from_values(SMALL).deadline_s
+SMALL_MARGIN = ExecutiveSettings.from_values(SMALL).start_margin_s
+
+
 def settings(**overrides) -> ExecutiveSettings:
     return ExecutiveSettings.from_values({**SMALL, **overrides})
 
@@ -722,3 +726,25 @@ def test_a_goal_is_logged_and_restates_the_idle_reason() -> None:
     assert ('log', 'info', 'goal (1.00, -2.00, 5.00) m NED') in seen
     assert executive.mode == 'idle' and executive.reason.endswith('ready (odometry and goal '
                                                                   'received)')
+
+
+def test_the_lead_is_in_node_clock_seconds_at_the_clock_rate() -> None:
+    # The search's deadline is wall time; under a simulated clock running 4 times faster the
+    # plan takes over 4 times as many node-clock seconds later.
+    executive = RecoveryExecutive(VEHICLE, settings())
+    executive.clock_rate = 4.0
+    assert executive.lead_s() == pytest.approx(4.0 * (SMALL_DEADLINE + SMALL_MARGIN))
+    executive.on_goal(0.0, GOAL)
+    executive.on_odometry(0.0, rest_state())
+    executive.on_faults(0.0, DEAD)
+    [request] = executive.take_requests()
+    assert request.start_s == pytest.approx(executive.lead_s())
+
+
+def test_a_fault_set_change_names_the_faulty_thrusters() -> None:
+    executive = RecoveryExecutive(VEHICLE, settings())
+    executive.on_faults(0.0, DEAD.with_fault(4, kind='partial', value=0.5))
+    assert ('log', 'warn', "fault set changed: {'surge_port': 'dead', 'sway': 'partial'}") in \
+        events(executive)
+    executive.on_faults(0.1, FaultState.healthy(N))
+    assert ('log', 'warn', 'fault set changed: all healthy') in events(executive)
