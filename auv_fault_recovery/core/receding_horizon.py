@@ -66,7 +66,7 @@ def on_refined_faults(setup: RolloutSetup, theta: np.ndarray, faults) -> tuple:
     controllable (a partial thruster found stuck, one found dead): their rotors follow the
     fault, not the plan's commands, so their parameters are dropped from theta and they idle
     in the prediction. Without this, a plan whose driven thruster turned out stuck was
-    predicted on the old estimate: the stuck demo's replan started 0.34 m off its prediction.
+    predicted on the old estimate (test_executive.py: the update's start 0.069 m off).
     """
     controllable = faults.controllable()
     keep = [i for i, j in enumerate(setup.driven) if controllable[j]]
