@@ -244,18 +244,22 @@ def perturbation_rows(setup: RolloutSetup, perturbation: ModelPerturbation | Non
         # Python time); read-only like its rows, so that the kernels see the same types.
         ones = np.ones(candidates)
         ones.setflags(write=False)
-        return {'thrust_scale': ones, 'added_mass_scale': ones, 'damping_scale': ones,
-                'current_ned': np.ascontiguousarray(
-                    np.repeat(np.asarray(setup.current, dtype=float)[:, None], candidates,
-                              axis=1))}
-    if perturbation.runs != candidates:
-        raise ValueError(f'perturbation has {perturbation.runs} runs, thetas {candidates} '
-                         f'candidates (use ModelPerturbation.tile for common random numbers)')
-    current = np.asarray(setup.current, dtype=float) + perturbation.current_ned
+        thrust = added_mass = damping = ones
+        run_current = np.zeros((candidates, 3))
+    else:
+        if perturbation.runs != candidates:
+            raise ValueError(f'perturbation has {perturbation.runs} runs, thetas {candidates} '
+                             'candidates (use ModelPerturbation.tile for common random '
+                             'numbers)')
+        thrust, added_mass, damping = (perturbation.thrust_scale,
+                                       perturbation.added_mass_scale,
+                                       perturbation.damping_scale)
+        run_current = perturbation.current_ned
+    current = np.asarray(setup.current, dtype=float) + run_current
     return {
-        'thrust_scale': np.ascontiguousarray(perturbation.thrust_scale, dtype=float),
-        'added_mass_scale': np.ascontiguousarray(perturbation.added_mass_scale, dtype=float),
-        'damping_scale': np.ascontiguousarray(perturbation.damping_scale, dtype=float),
+        'thrust_scale': np.ascontiguousarray(thrust, dtype=float),
+        'added_mass_scale': np.ascontiguousarray(added_mass, dtype=float),
+        'damping_scale': np.ascontiguousarray(damping, dtype=float),
         'current_ned': np.ascontiguousarray(current.T),
     }
 

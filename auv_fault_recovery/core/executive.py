@@ -649,9 +649,8 @@ class RecoveryExecutive:
             measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
             # The running plan as it will fly: in the current as now estimated, and on the
             # refined fault estimate where that is all that changed.
-            flown, theta = old.with_changes(current=current), plan.theta
-            if faults != old.faults:
-                flown, theta = on_refined_faults(flown, theta, faults)
+            flown, theta = on_refined_faults(old.with_changes(current=current), plan.theta,
+                                             faults)
             start = predict_flight(plan, flown, measured, stamp - plan_start,
                                    switch_s - stamp, theta)
             start[2] = old.start[2]

@@ -66,8 +66,11 @@ def on_refined_faults(setup: RolloutSetup, theta: np.ndarray, faults) -> tuple:
     controllable (a partial thruster found stuck, one found dead): their rotors follow the
     fault, not the plan's commands, so their parameters are dropped from theta and they idle
     in the prediction. Without this, a plan whose driven thruster turned out stuck was
-    predicted on the old estimate (test_executive.py: the update's start 0.069 m off).
+    predicted on the old estimate (test_executive.py: the update's start 0.069 m off). On the
+    plan's own faults: the plan's setup and theta themselves.
     """
+    if faults == setup.faults:
+        return setup, theta
     controllable = faults.controllable()
     keep = [i for i, j in enumerate(setup.driven) if controllable[j]]
     rows = np.asarray(theta, dtype=float).reshape(len(setup.driven), setup.basis.size)
