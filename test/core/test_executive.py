@@ -57,12 +57,21 @@ def rest_state() -> np.ndarray:
     return initial_state(VEHICLE, position=(0.0, 0.0, 5.0))
 
 
-def started(**overrides) -> RecoveryExecutive:
-    """Return an executive told the goal, the odometry and the dead surge_port at t = 0."""
-    executive = RecoveryExecutive(VEHICLE, settings(**overrides))
+def coasting_state() -> np.ndarray:
+    return initial_state(VEHICLE, position=(0.0, 0.0, 5.0), velocity=(0.4, 0, 0, 0, 0, 0))
+
+
+def started(*, planner=plan_recovery, faults: FaultState = DEAD, state: np.ndarray | None = None,
+            odometry_s: float = 0.0, fault_s: float = 0.0, **overrides) -> RecoveryExecutive:
+    """
+    Return an executive told the goal at t = 0, then the odometry and the faults.
+
+    Defaults: at rest at (0, 0, 5) m, surge_port dead, both at t = 0; overrides are settings.
+    """
+    executive = RecoveryExecutive(VEHICLE, settings(**overrides), planner=planner)
     executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, rest_state())
-    executive.on_faults(0.0, DEAD)
+    executive.on_odometry(odometry_s, rest_state() if state is None else state)
+    executive.on_faults(fault_s, faults)
     return executive
 
 
@@ -173,10 +182,7 @@ def test_all_healthy_cancels_everything_and_stops_commanding() -> None:
 
 
 def test_an_unsteerable_fault_set_fails_with_the_reason_and_commands_zero() -> None:
-    executive = RecoveryExecutive(VEHICLE, settings())
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, rest_state())
-    executive.on_faults(0.0, FaultState.with_dead(N, [0, 4]))
+    executive = started(faults=FaultState.with_dead(N, [0, 4]))
     complete(executive, 0.1)
     assert executive.mode == 'failed' and executive.reason.startswith('infeasible')
     np.testing.assert_array_equal(executive.tick(0.2), np.zeros(N))
@@ -186,10 +192,7 @@ def test_a_planner_exception_fails_the_recovery_and_the_executive_lives_on() -> 
     def broken(*args, **kwargs):
         raise RuntimeError('solver exploded')
 
-    executive = RecoveryExecutive(VEHICLE, settings(), planner=broken)
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, rest_state())
-    executive.on_faults(0.0, DEAD)
+    executive = started(planner=broken)
     complete(executive, 0.1)
     assert executive.mode == 'failed'
     assert executive.reason == 'planning error: RuntimeError: solver exploded'
@@ -342,10 +345,7 @@ def test_new_settings_take_effect_on_the_next_plan_only() -> None:
         seen.append(planner_settings.alpha)
         return plan_recovery(setup, planner_settings, **kwargs)
 
-    executive = RecoveryExecutive(VEHICLE, settings(), planner=recording)
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, rest_state())
-    executive.on_faults(0.0, DEAD)
+    executive = started(planner=recording)
     [request] = executive.take_requests()
     executive.on_settings(settings(alpha=0.25))
     executive.on_plan_result(0.1, request, *run_request(executive, request, 0.1))
@@ -355,11 +355,7 @@ def test_new_settings_take_effect_on_the_next_plan_only() -> None:
 
 
 def test_the_first_plan_starts_from_the_state_predicted_under_the_hold() -> None:
-    executive = RecoveryExecutive(VEHICLE, settings())
-    moving = initial_state(VEHICLE, position=(0.0, 0.0, 5.0), velocity=(0.4, 0, 0, 0, 0, 0))
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, moving)
-    executive.on_faults(0.0, DEAD)
+    executive = started(state=coasting_state())
     [request] = complete(executive, 0.1)
     start = np.array(executive.active.plan.setup.start)
     # It coasts forward over the lead (1 s): about 0.3 m at a decaying 0.4 m/s.
@@ -651,10 +647,7 @@ class RecordingPlanner:
 
 def test_the_planner_gets_the_requests_cancel_progress_and_warm_start() -> None:
     recording = RecordingPlanner()
-    executive = RecoveryExecutive(VEHICLE, settings(), planner=recording)
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, rest_state())
-    executive.on_faults(0.0, DEAD)
+    executive = started(planner=recording)
     [request] = executive.take_requests()
     reports = []
     executive.on_plan_result(0.1, request, request.run(reports.append))
@@ -675,10 +668,7 @@ def test_the_planner_gets_the_requests_cancel_progress_and_warm_start() -> None:
 
 def test_a_token_search_neither_refines_nor_seeds() -> None:
     recording = RecordingPlanner()
-    executive = RecoveryExecutive(VEHICLE, settings(strategy='reallocation'), planner=recording)
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.0, rest_state())
-    executive.on_faults(0.0, DEAD)
+    executive = started(planner=recording, strategy='reallocation')
     executive.take_requests()[0].run()
     planner_settings = recording.calls[0][1]
     assert planner_settings.refine is False and planner_settings.feedback_seed is False
@@ -687,11 +677,8 @@ def test_a_token_search_neither_refines_nor_seeds() -> None:
 
 def test_the_hold_predicted_from_a_late_odometry_stamp() -> None:
     # Odometry 0.4 s old when the fault comes: the hold is predicted from its stamp.
-    executive = RecoveryExecutive(VEHICLE, settings())
-    moving = initial_state(VEHICLE, position=(0.0, 0.0, 5.0), velocity=(0.4, 0, 0, 0, 0, 0))
-    executive.on_goal(0.0, GOAL)
-    executive.on_odometry(0.2, moving)
-    executive.on_faults(0.6, DEAD)
+    moving = coasting_state()
+    executive = started(state=moving, odometry_s=0.2, fault_s=0.6)
     [request] = executive.take_requests()
     setup = request.run().setup
     expected = predict_hold(VEHICLE, DEAD, moving, request.start_s - 0.2, setup.dt)
