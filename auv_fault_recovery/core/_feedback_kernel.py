@@ -205,74 +205,76 @@ def _allocate(mode, columns, position_map, along_map, heading_map, force_lo, for
     MODE_STEERED: first = heading_map dem_n, second = along_map dem_x.
     commands (n, S) out: the rows of the columns.
     """
+    # Rows indexed in place, never taken as views (see _kernel_passes.thruster_pass).
     n_runs = base.shape[1]
     m = columns.shape[0]
     for j in range(m):
         lo = force_lo[j]
         hi = force_hi[j]
-        row = base[j]
-        f1 = first[j]
-        f2 = second[j]
         if mode == feedback.MODE_FULL:
             a0 = position_map[j, 0]
             a1 = position_map[j, 1]
             h = heading_map[j]
             for s in range(n_runs):
-                row[s] = min(max(row[s], lo), hi)
-                f1[s] = a0 * dem_x[s] + a1 * dem_y[s]
-                f2[s] = h * dem_n[s]
+                base[j, s] = min(max(base[j, s], lo), hi)
+                first[j, s] = a0 * dem_x[s] + a1 * dem_y[s]
+                second[j, s] = h * dem_n[s]
         else:
             h = heading_map[j]
             a0 = along_map[j]
             for s in range(n_runs):
-                row[s] = min(max(row[s], lo), hi)
-                f1[s] = h * dem_n[s]
-                f2[s] = a0 * dem_x[s]
-    for stage in range(2):
-        step = first if stage == 0 else second
-        scale[:] = 1.0
-        for j in range(m):
-            lo = force_lo[j]
-            hi = force_hi[j]
-            row = base[j]
-            d_row = step[j]
-            for s in range(n_runs):
-                b = row[s]
-                d = d_row[s]
-                limit = (hi - b) / d if d > 0.0 else ((lo - b) / d if d < 0.0 else 1.0)
-                scale[s] = min(scale[s], limit)
-        for j in range(m):
-            row = base[j]
-            d_row = step[j]
-            for s in range(n_runs):
-                row[s] += max(scale[s], 0.0) * d_row[s]
+                base[j, s] = min(max(base[j, s], lo), hi)
+                first[j, s] = h * dem_n[s]
+                second[j, s] = a0 * dem_x[s]
+    _priority_stage(force_lo, force_hi, base, first, scale)
+    _priority_stage(force_lo, force_hi, base, second, scale)
     for j in range(m):
         t = max_thrust[j]
         lo = command_lo[j]
         hi = command_hi[j]
-        row = base[j]
-        out = commands[columns[j]]
+        column = columns[j]
         for s in range(n_runs):
-            f = row[s]
+            f = base[j, s]
             c = math.copysign(math.sqrt(abs(f) / t), f) if f != 0.0 else 0.0
-            out[s] = min(max(c, lo), hi)
+            commands[column, s] = min(max(c, lo), hi)
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
-def _plan_step(feedforward, reference, base, ref_step):
-    """Copy a plan step's thrusts (m, P) and reference (REFERENCE_ROWS, P) into rows of S runs."""
+def _priority_stage(force_lo, force_hi, base, step, scale):
+    """Add the largest share (at most 1) of step (m, S) to base that keeps base in its limits."""
     n_runs = base.shape[1]
-    shared = feedforward.shape[1] == 1
+    m = base.shape[0]
+    for s in range(n_runs):
+        scale[s] = 1.0
+    for j in range(m):
+        lo = force_lo[j]
+        hi = force_hi[j]
+        for s in range(n_runs):
+            b = base[j, s]
+            d = step[j, s]
+            limit = (hi - b) / d if d > 0.0 else ((lo - b) / d if d < 0.0 else 1.0)
+            scale[s] = min(scale[s], limit)
+    for j in range(m):
+        for s in range(n_runs):
+            base[j, s] += max(scale[s], 0.0) * step[j, s]
+
+
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+def _plan_step(feedforward, reference, index, base, ref_step):
+    """
+    Copy step `index` of a plan into rows of S runs.
+
+    feedforward (K, m, P) thrusts and reference (K, REFERENCE_ROWS, P), P = 1 or S; base (m, S)
+    and ref_step (REFERENCE_ROWS, S) out.
+    """
+    n_runs = base.shape[1]
+    shared = feedforward.shape[2] == 1
     for j in range(base.shape[0]):
-        row = base[j]
-        source = feedforward[j]
         for s in range(n_runs):
-            row[s] = source[0] if shared else source[s]
+            base[j, s] = feedforward[index, j, 0] if shared else feedforward[index, j, s]
     for i in range(REFERENCE_ROWS):
-        row = ref_step[i]
-        source = reference[i]
         for s in range(n_runs):
-            row[s] = source[0] if shared else source[s]
+            ref_step[i, s] = reference[index, i, 0] if shared else reference[index, i, s]
 
 
 def _build_feedback(passes_digest: int):
@@ -333,6 +335,9 @@ def _build_feedback(passes_digest: int):
         ref_step = np.zeros((REFERENCE_ROWS, n_runs))
         plan_steps = feedforward.shape[0]
         tx, ty = target[0], target[1]
+        # The point the law goes to after the plan: the goal (re-allocation), the hold point.
+        gx = goal_x if kind == 0 else hold_x
+        gy = goal_y if kind == 0 else hold_y
 
         for k in range(n_steps):
             t_k = k * dt
@@ -340,23 +345,26 @@ def _build_feedback(passes_digest: int):
             if record:
                 record_state(recorded_states, k, px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r,
                              rotors)
-            # The control law: horizontal columns, then the depth hold, 0 elsewhere.
-            commands[:, :] = 0.0
+            # The control law: horizontal columns, then the depth hold, 0 elsewhere. Arrays are
+            # written in loops, not through slices (a slice is a view, see thruster_pass).
+            for j in range(n_thrusters):
+                for s in range(n_runs):
+                    commands[j, s] = 0.0
             if mode != feedback.MODE_NONE:
                 _heading_rows(qw, qx, qy, qz, hc, hs)
             index = plan_steps
             if kind == 1:
                 index = int(math.floor(t_k / plan_dt + 1e-6))
             if index < plan_steps:
-                _plan_step(feedforward[index], reference[index], base, ref_step)
+                _plan_step(feedforward, reference, index, base, ref_step)
             if mode != feedback.MODE_NONE:
                 if index < plan_steps:
                     _tracking_demands(mode, gains, planar, ref_step, px, py, qw, qx,
                                       qy, qz, u, v, w, r, hc, hs, dem_x, dem_y, dem_n)
                 else:
-                    base[:, :] = 0.0
-                    gx = goal_x if kind == 0 else hold_x
-                    gy = goal_y if kind == 0 else hold_y
+                    for j in range(m):
+                        for s in range(n_runs):
+                            base[j, s] = 0.0
                     if mode == feedback.MODE_FULL:
                         _go_to_point_demands(mode, heading_controllable, gains, planar, gx, gy,
                                              px, py, qw, qx, qy, qz, u, v, r, hc, hs, held,
@@ -365,7 +373,8 @@ def _build_feedback(passes_digest: int):
                             _full_heading_demand(gains, planar, gx, gy, px, py, qw, qx, qy,
                                                  qz, r, hc, hs, held, held_c, held_s, dem_n)
                         else:
-                            dem_n[:] = 0.0
+                            for s in range(n_runs):
+                                dem_n[s] = 0.0
                     else:
                         _go_to_point_demands(mode, heading_controllable, gains, planar, gx, gy,
                                              px, py, qw, qx, qy, qz, u, v, r, hc, hs, held,
@@ -380,22 +389,21 @@ def _build_feedback(passes_digest: int):
             for i in range(vertical.shape[0]):
                 j = vertical[i]
                 sign = depth_sign[j]
-                row = commands[j]
                 for s in range(n_runs):
-                    row[s] = sign * (-kp * (pz[s] - z_ref) - kd * w[s])
-            tau[:, :] = 0.0
+                    commands[j, s] = sign * (-kp * (pz[s] - z_ref) - kd * w[s])
+            for i in range(6):
+                for s in range(n_runs):
+                    tau[i, s] = 0.0
             for j in range(n_thrusters):
-                row = commands[j]
                 if has_noise:
-                    noise_row = noise[k, j]
                     for s in range(n_runs):
-                        row[s] += noise_row[s]
-                thruster_pass(row, command_lo[j], command_hi[j], stuck[j], stuck_value[j],
-                              thrust_gain[j], thrust_scale, lag, allocation_t[j], rotors[j],
-                              thrust, tau)
+                        commands[j, s] += noise[k, j, s]
+                thruster_pass(commands, j, command_lo[j], command_hi[j], stuck[j],
+                              stuck_value[j], thrust_gain[j], thrust_scale, lag, allocation_t,
+                              rotors, thrust, tau)
                 if record:
                     for s in range(n_runs):
-                        recorded_commands[s, k, j] = row[s]
+                        recorded_commands[s, k, j] = commands[j, s]
             rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm,
                             added_mass_scale, damping_scale, current_n, current_e, current_d,
                             tau, px, py, pz, qw, qx, qy, qz, u, v, w, p, q, r)

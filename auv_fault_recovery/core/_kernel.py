@@ -74,7 +74,7 @@ def _build_rollout(passes_digest: int):
         current_n = np.ascontiguousarray(current_ned[0])
         current_e = np.ascontiguousarray(current_ned[1])
         current_d = np.ascontiguousarray(current_ned[2])
-        command = np.empty(n_candidates)
+        commands = np.empty((n_thrusters, n_candidates))
         thrust = np.empty(n_candidates)
         tau = np.empty((6, n_candidates))
         cost = np.zeros(n_candidates)
@@ -91,30 +91,31 @@ def _build_rollout(passes_digest: int):
             tau[:, :] = 0.0
             # Thrusters: command, noise, then saturation, faults, lag, thrust, wrench.
             for j in range(n_thrusters):
+                # Rows indexed in place, never taken as views (see thruster_pass).
                 if roles[j] == ROLE_DRIVEN:
                     offset = param_offset[j]
-                    command[:] = 0.0
+                    for s in range(n_candidates):
+                        commands[j, s] = 0.0
                     for i in range(n_features):
                         phi = features[k, i]
-                        row = thetas_t[offset + i]
                         for s in range(n_candidates):
-                            command[s] += row[s] * phi
+                            commands[j, s] += thetas_t[offset + i, s] * phi
                 elif roles[j] == ROLE_DEPTH_HOLD:
                     sign = depth_sign[j]
                     for s in range(n_candidates):
-                        command[s] = sign * (-kp * (pz[s] - z_ref) - kd * w[s])
+                        commands[j, s] = sign * (-kp * (pz[s] - z_ref) - kd * w[s])
                 else:
-                    command[:] = 0.0
-                if has_noise:
-                    noise_row = noise[k, j]
                     for s in range(n_candidates):
-                        command[s] += noise_row[s]
-                thruster_pass(command, command_lo[j], command_hi[j], stuck[j], stuck_value[j],
-                              thrust_gain[j], thrust_scale, lag, allocation_t[j], rotors[j],
-                              thrust, tau)
+                        commands[j, s] = 0.0
+                if has_noise:
+                    for s in range(n_candidates):
+                        commands[j, s] += noise[k, j, s]
+                thruster_pass(commands, j, command_lo[j], command_hi[j], stuck[j],
+                              stuck_value[j], thrust_gain[j], thrust_scale, lag, allocation_t,
+                              rotors, thrust, tau)
                 if record:
                     for s in range(n_candidates):
-                        recorded_commands[s, k, j] = command[s]
+                        recorded_commands[s, k, j] = commands[j, s]
             # Rigid-body dynamics, semi-implicit Euler.
             rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm,
                             added_mass_scale, damping_scale, current_n, current_e, current_d,

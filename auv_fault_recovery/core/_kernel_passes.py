@@ -77,14 +77,16 @@ PASSES_DIGEST = int.from_bytes(hashlib.sha256(Path(__file__).read_bytes()).diges
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
-def thruster_pass(command, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, allocation_column,
-                  rotor, thrust, tau):
+def thruster_pass(commands, j, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, allocation_t,
+                  rotors, thrust, tau):
     """
     Apply one thruster's command to S candidates: saturation, stuck rotor, lag, thrust, wrench.
 
-    Steps 2 to 5 of rollout's module docstring, for thruster j:
-    command (S,) in: the asked command (policy or feedback, plus noise); out: the applied
-        command (clipped at [lo, hi], or the stuck value), to record.
+    Steps 2 to 5 of rollout's module docstring, for thruster j (the rows j of the (n, S) and
+    (n, 6) arrays are indexed in place, not taken as views: a view's reference count is two
+    atomic operations, and a step took about a hundred of them, 1.7 us of fixed cost per step):
+    commands (n, S), row j in: the asked command (policy or feedback, plus noise); out: the
+        applied command (clipped at [lo, hi], or the stuck value), to record.
     lo, hi (float): the thruster's command limits (vehicle.command_min[j], command_max[j]).
     stuck (bool), stuck_value (float): the rotor follows stuck_value whatever is asked
         (faults.stuck_mask()[j], nan_to_num(faults.stuck_values())[j]).
@@ -92,27 +94,26 @@ def thruster_pass(command, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, 
         faults.thrust_gain()[j] * vehicle.max_thrust[j] (N; negative when inverted).
     thrust_scale (S,): per-run factor on the thrust (ModelPerturbation.thrust_scale; ones).
     lag (float): dynamics.rotor_lag_gain(dt, vehicle.thruster_time_constant).
-    allocation_column (6,): B[:, j], the wrench per newton of thrust.
-    rotor (S,) in/out: the normalised rotor speed s_j, advanced by one step.
+    allocation_t (n, 6): B^T; row j is B[:, j], the wrench per newton of thrust.
+    rotors (n, S), row j in/out: the normalised rotor speed s_j, advanced by one step.
     thrust (S,) out: the thrust f_j (N), scratch the caller may read.
     tau (6, S) in/out: f_j B[:, j] is added (the caller zeroes it before the first thruster).
     """
-    n_candidates = command.shape[0]
+    n_candidates = commands.shape[1]
     if stuck:
         lo = stuck_value
         hi = stuck_value
     for s in range(n_candidates):
-        c = min(max(command[s], lo), hi)
-        command[s] = c
-        speed = rotor[s] + lag * (c - rotor[s])
-        rotor[s] = speed
+        c = min(max(commands[j, s], lo), hi)
+        commands[j, s] = c
+        speed = rotors[j, s] + lag * (c - rotors[j, s])
+        rotors[j, s] = speed
         thrust[s] = gain * thrust_scale[s] * abs(speed) * speed
     for axis in range(6):
-        b = allocation_column[axis]
+        b = allocation_t[j, axis]
         if b != 0.0:
-            row = tau[axis]
             for s in range(n_candidates):
-                row[s] += b * thrust[s]
+                tau[axis, s] += b * thrust[s]
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)

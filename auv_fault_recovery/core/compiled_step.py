@@ -57,18 +57,18 @@ def _build_step(passes_digest: int):
             for i in range(3):
                 current[i, s] = current_ned[s, i]
         ones = np.ones(n_states)
-        command = np.empty(n_states)
-        rotor = np.empty(n_states)
+        command = np.empty((n_thrusters, n_states))
+        rotor = np.empty((n_thrusters, n_states))
         thrust = np.empty(n_states)
         tau = np.zeros((6, n_states))
         for j in range(n_thrusters):
             for s in range(n_states):
-                command[s] = commands[s, j]
-                rotor[s] = states[s, 13 + j]
-            thruster_pass(command, command_lo[j], command_hi[j], stuck[j], stuck_value[j],
-                          thrust_gain[j], ones, lag, allocation_t[j], rotor, thrust, tau)
+                command[j, s] = commands[s, j]
+                rotor[j, s] = states[s, 13 + j]
+            thruster_pass(command, j, command_lo[j], command_hi[j], stuck[j], stuck_value[j],
+                          thrust_gain[j], ones, lag, allocation_t, rotor, thrust, tau)
             for s in range(n_states):
-                out[s, 13 + j] = rotor[s]
+                out[s, 13 + j] = rotor[j, s]
         rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm, ones, ones,
                         current[0], current[1], current[2], tau, rows[0], rows[1], rows[2],
                         rows[3], rows[4], rows[5], rows[6], rows[7], rows[8], rows[9],
