@@ -22,6 +22,7 @@ from auv_fault_recovery.core.search import differential_evolution, SearchSetting
 import numpy as np
 import pytest
 from scipy.optimize import differential_evolution as scipy_differential_evolution
+from scipy.stats import chisquare
 
 
 def sphere(x: np.ndarray) -> np.ndarray:
@@ -307,3 +308,33 @@ def test_the_three_partners_are_the_other_members_of_the_island(seed: int) -> No
         others = [j for j in range(4) if j != i]
         assert any(np.allclose(trial, members[a] + 0.8 * (members[b] - members[c]))
                    for a, b, c in itertools.permutations(others)), i
+
+
+def test_every_ordered_triple_of_other_members_is_an_equally_likely_partner_set() -> None:
+    # Members e_0 .. e_5 (unit vectors) in each of many islands, F = 0.5, CR = 1: a trial is
+    # e_a + 0.5 (e_b - e_c), which names its partners (a, b, c). Over all trials, each of the
+    # 5 x 4 x 3 ordered triples of the other members must be equally likely (DE/rand/1).
+    size, islands, f = 6, 1000, 0.5
+    calls = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return sphere(x)
+
+    differential_evolution(objective, np.array([[-10.0, 10.0]] * size), SearchSettings(
+        islands=islands, population_factor=1.0, mutation=(f, f), crossover=1.0,
+        max_generations=1, warm_share=0.0, seed=3),
+        initial=np.repeat(np.eye(size), islands, axis=0))
+    trials = calls[1].reshape(islands, size, size)
+    counts = {}
+    for member in range(size):
+        others = [j for j in range(size) if j != member]
+        for trial in trials[:, member]:
+            a = np.flatnonzero(np.isclose(trial, 1.0))
+            b = np.flatnonzero(np.isclose(trial, f))
+            c = np.flatnonzero(np.isclose(trial, -f))
+            assert len(a) == len(b) == len(c) == 1 and np.count_nonzero(trial) == 3, trial
+            triple = (others.index(a[0]), others.index(b[0]), others.index(c[0]))
+            counts[triple] = counts.get(triple, 0) + 1
+    assert sorted(counts) == sorted(itertools.permutations(range(size - 1), 3))
+    assert chisquare(list(counts.values())).pvalue > 1e-3
