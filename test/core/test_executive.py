@@ -24,8 +24,9 @@ import math
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.executive import choose_strategy, ExecutiveSettings, \
-    predict_hold, RecoveryExecutive, run_request, same_failed_thrusters
+    predict_flight, predict_hold, RecoveryExecutive, run_request, same_failed_thrusters
 from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.feedback import feedback_reference_rollout
 from auv_fault_recovery.core.planner import plan_recovery
 from auv_fault_recovery.core.receding_horizon import plan_commands
 from auv_fault_recovery.core.rollout import hold_commands, initial_state, reference_rollout, \
@@ -255,6 +256,38 @@ def test_a_plan_predicted_to_miss_is_refined_once_while_it_gains() -> None:
     executive.on_plan_result(now, replan, plan, failure)
     executive.tick(replan.start_s + 0.1)
     assert not executive.take_requests()
+
+
+class EndErrorPlanner:
+    """plan_recovery, its plans' predicted end moved to the next of `errors` (m east)."""
+
+    def __init__(self, errors) -> None:
+        self.errors = list(errors)
+
+    def __call__(self, setup, planner_settings, **kwargs):
+        plan = plan_recovery(setup, planner_settings, **kwargs)
+        states = np.array(plan.predicted_states)
+        states[-1, :2] = np.array(setup.target) + (self.errors.pop(0), 0.0)
+        return dataclasses.replace(plan, predicted_states=states)
+
+
+@pytest.mark.parametrize('second_error, refined_again', [(0.95, False), (0.85, True)])
+def test_a_missing_plan_is_refined_again_only_if_the_last_refinement_gained_10_percent(
+        second_error: float, refined_again: bool) -> None:
+    executive = started(planner=EndErrorPlanner([1.0, second_error, 0.5]),
+                        replan_end_error_m=0.2)
+    [first] = complete(executive, 0.1)
+    assert executive.active.plan.predicted_final_error == pytest.approx(1.0)
+    now = first.start_s + 0.5
+    executive.tick(now)
+    [refinement] = complete(executive, now)
+    assert refinement.reason == 'plan ends 1.00 m from the goal'
+    executive.tick(refinement.start_s)
+    assert executive.active.plan.predicted_final_error == pytest.approx(second_error)
+    executive.tick(refinement.start_s + 0.1)
+    again = executive.take_requests()
+    assert [r.reason for r in again] == \
+        ([f'plan ends {second_error:.2f} m from the goal'] if refined_again else [])
 
 
 def test_a_failed_replan_keeps_the_running_plan_and_backs_off() -> None:
@@ -632,6 +665,25 @@ def test_paper_flies_the_selected_policy_and_top1_the_noiselessly_best() -> None
     assert top1.strategy_label == 'policy 1' and top1.selected_rank == 1
     flown = reference_rollout(plan.setup, plan.candidate_thetas[0])
     np.testing.assert_allclose(top1.predicted_states, flown.states, atol=1e-9)
+    np.testing.assert_allclose(top1.setpoints, flown.commands, atol=1e-9)
+
+
+def test_a_feedback_plan_is_predicted_in_the_current_from_its_plan_time() -> None:
+    # A tracking plan, flown from the start by the scalar reference in a 0.1 m/s current: from
+    # the state it reaches 2 s in, predict_flight must land 3 s later where the reference is at
+    # 5 s. The same prediction in still water, or from plan time 0, lands elsewhere.
+    plan = choose_strategy(started().take_requests()[0].run(), settings(strategy='tracking'))
+    assert plan.strategy == 'tracking'
+    water = dataclasses.replace(plan.setup, current=(0.0, 0.1, 0.0))
+    flight = feedback_reference_rollout(water, plan.feedback.controller(VEHICLE, DEAD))
+    dt = water.dt
+    k0, k1 = int(round(2.0 / dt)), int(round(5.0 / dt))
+    predicted = predict_flight(plan, water, flight.states[k0], k0 * dt, (k1 - k0) * dt)
+    np.testing.assert_allclose(predicted, flight.states[k1], atol=1e-9)
+    still = predict_flight(plan, plan.setup, flight.states[k0], k0 * dt, (k1 - k0) * dt)
+    early = predict_flight(plan, water, flight.states[k0], 0.0, (k1 - k0) * dt)
+    for other in (still, early):
+        assert np.linalg.norm(other[:2] - flight.states[k1, :2]) > 0.01
 
 
 class RecordingPlanner:
