@@ -226,6 +226,43 @@ def test_periodic_replan_hands_over_bumplessly_on_the_step_grid() -> None:
     assert plan.setup.basis_offset == pytest.approx(replan.start_s - start)
 
 
+def test_a_replan_starts_where_the_running_plan_takes_the_vehicle_for_the_time_left() -> None:
+    recording = RecordingPlanner()
+    executive = started(planner=recording, replan_period_s=2.0)
+    [first] = complete(executive, 0.1)
+    old, start = executive.active.plan, first.start_s
+    dt = old.setup.dt
+    # Odometry 1.5 s into the plan, off its prediction, rotor entries non-zero (unmeasured).
+    stamp = start + 1.5
+    measured = np.array(old.predicted_states[15])
+    measured[:2] += (0.3, -0.2)
+    measured[dynamics.STATE_ROTOR_OFFSET:] = 0.7
+    executive.on_odometry(stamp, measured)
+    now = start + 2.03
+    executive.tick(now)
+    [replan] = executive.take_requests()
+    replan.run()
+    setup, _, kwargs = recording.calls[-1]
+    # The start: the running plan's commands flown from the odometry (rotors at rest, as
+    # unknown) from its stamp to the switch, at the fault's depth.
+    state = np.array(measured)
+    state[dynamics.STATE_ROTOR_OFFSET:] = 0.0
+    driven = list(old.setup.driven)
+    for k in range(int(round((replan.start_s - stamp) / dt))):
+        command = hold_commands(VEHICLE, DEAD, state, old.setup.start[2])
+        command[driven] = old.driven_commands(stamp - start + k * dt)
+        state = simulate_step(VEHICLE, DEAD, state, command, dt)
+    state[2] = old.setup.start[2]
+    np.testing.assert_allclose(setup.start, state, atol=1e-9)
+    # The time left of the mission, and the running policy continued as the warm start.
+    assert setup.horizon == pytest.approx(start + SMALL['horizon_s'] - replan.start_s)
+    [warm] = kwargs['initial']
+    continued = dataclasses.replace(old, setup=setup, theta=warm)
+    for t in (0.0, 1.3, setup.horizon - dt):
+        np.testing.assert_allclose(continued.driven_commands(t),
+                                   old.driven_commands(t + replan.start_s - start), atol=1e-12)
+
+
 def test_the_vehicle_off_the_predicted_path_triggers_a_replan() -> None:
     executive = started(replan_deviation_m=0.1)
     [first] = complete(executive, 0.1)
