@@ -263,6 +263,32 @@ def test_a_replan_starts_where_the_running_plan_takes_the_vehicle_for_the_time_l
                                    old.driven_commands(t + replan.start_s - start), atol=1e-12)
 
 
+def test_the_current_is_learnt_from_the_odometry_and_the_commands_and_replanned_in() -> None:
+    # The vehicle flies the executive's commands in a 0.1 m/s current it is not told: fed the
+    # odometry, the executive estimates the current (against the commands it gave), says so in
+    # its status, and the next replan's model assumes it.
+    recording = RecordingPlanner()
+    executive = started(planner=recording, replan_period_s=6.0)
+    [first] = complete(executive, 0.1)
+    assert executive.current_estimate().tolist() == [0.0, 0.0, 0.0]
+    water = np.array([0.0, 0.1, 0.0])
+    state, dt, now = rest_state(), executive.settings.dt, 0.0
+    requests = []
+    while not requests:
+        assert now < first.start_s + 7.0, 'no periodic replan'
+        estimate = executive.current_estimate()         # as the tick that replans sees it
+        state = simulate_step(VEHICLE, DEAD, state, executive.tick(now), dt, current_ned=water)
+        requests = executive.take_requests()
+        now += dt
+        executive.on_odometry(now, state)
+    assert np.linalg.norm(estimate - water) < 0.02, estimate
+    np.testing.assert_allclose(executive.status(now)['current_estimate_ned'],
+                               executive.current_estimate())
+    [replan] = requests
+    replan.run()
+    np.testing.assert_allclose(recording.calls[-1][0].current, estimate, atol=1e-12)
+
+
 def test_the_vehicle_off_the_predicted_path_triggers_a_replan() -> None:
     executive = started(replan_deviation_m=0.1)
     [first] = complete(executive, 0.1)
