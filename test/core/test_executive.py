@@ -380,7 +380,9 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     # The vehicle on its predicted path: no deviation replan.
     on_path = executive.active.plan.predicted_states[10].copy()
     on_path[dynamics.STATE_ROTOR_OFFSET:] = 0.0
-    executive.on_odometry(now, on_path)
+    measured = on_path.copy()
+    measured[dynamics.STATE_ROTOR_OFFSET:] = 0.6        # odometry does not know the rotors
+    executive.on_odometry(now, measured)
     executive.tick(now)
     # A small refinement: no new hold, no new job, and no replan if the end barely moves.
     executive.on_faults(now, partial.with_fault(0, kind='partial', value=0.49))
@@ -396,8 +398,19 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     [update] = executive.take_requests()
     assert update.kind == 'update'
     moved = float(update.reason.removeprefix('fault estimate moves the end by ').split()[0])
-    assert moved > 0.1
+    # How far: the running plan flown from the odometry to its end, on the model it was
+    # planned on and on the stuck one (a plain loop over its commands).
     running = executive.active.plan
+    ends = []
+    for faults in (partial, stuck):
+        state = on_path.copy()
+        for k in range(int(round((first.start_s + running.setup.horizon - now) / 0.1))):
+            command = plan_commands(running.setup, running.theta,
+                                    now - first.start_s + k * 0.1, state, running.setup.start[2])
+            state = simulate_step(VEHICLE, faults, state, command, 0.1)
+        ends.append(state[:2])
+    assert moved > 0.1
+    assert moved == pytest.approx(np.linalg.norm(ends[1] - ends[0]), abs=0.005)
     plan, failure = run_request(executive, update, now + 0.2)
     executive.on_plan_result(now + 0.2, update, plan, failure)
     executive.tick(update.start_s)
