@@ -29,7 +29,9 @@ Benchmark of the feedback strategies (issue #10): kernel throughput and the faul
    per goal. --runs M (default 10), --no-matrix.
 
 BENCH lines: feedback_rollout_throughput (re-allocation), feedback_tracking_throughput,
-feedback_speedup_vs_reference, feedback_matrix_success (share of runs ending within 0.2 m)
+feedback_speedup_vs_reference, feedback_throughput_vs_open_loop (re-allocation's throughput over
+the open-loop kernel's, same process: the figure that does not depend on the machine's speed of
+the day), feedback_matrix_success (share of runs ending within 0.2 m)
 and feedback_matrix_final_error_p95_m, over the cells where the position can be held (stuck
 sway cannot: counted apart).
 """
@@ -117,6 +119,8 @@ def throughput(vehicle) -> None:
     print(f'BENCH feedback_rollout_throughput {rates["reallocation"]:.4g}')
     print(f'BENCH feedback_tracking_throughput {rates["tracking"]:.4g}')
     print(f'BENCH feedback_speedup_vs_reference {speedup:.4g}')
+    # Machine-independent: the share of the open-loop kernel's speed, same process, S, noise.
+    print(f'BENCH feedback_throughput_vs_open_loop {rates["reallocation"] * best / steps:.3g}')
 
 
 def matrix(vehicle, runs: int) -> None:
