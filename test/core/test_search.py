@@ -137,10 +137,19 @@ def test_same_seed_same_result_and_another_seed_differs() -> None:
 
 def test_population_stays_within_bounds() -> None:
     bounds = np.array([[-0.5, 0.5], [0.0, 2.0], [-3.0, -1.0]])
-    result = differential_evolution(sphere, bounds, SearchSettings(
+    evaluated = []
+
+    def recorded_sphere(x: np.ndarray) -> np.ndarray:
+        evaluated.append(np.array(x))
+        return sphere(x)
+
+    result = differential_evolution(recorded_sphere, bounds, SearchSettings(
         islands=3, max_generations=50, seed=5))
     assert np.all(result.population >= bounds[:, 0])
     assert np.all(result.population <= bounds[:, 1])
+    # Every trial too: a mutant outside the box is redrawn inside it (bounce-back).
+    trials = np.concatenate(evaluated)
+    assert np.all(trials >= bounds[:, 0]) and np.all(trials <= bounds[:, 1])
 
 
 def test_cancel_stops_within_one_generation() -> None:
@@ -233,6 +242,142 @@ def test_warm_share_of_each_island_starts_around_the_seeds(share: float) -> None
 def test_invalid_settings_are_rejected(kwargs: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         SearchSettings(**kwargs)
+
+
+@pytest.mark.parametrize('kwargs', [
+    {'mutation': (0.0, 0.5)}, {'mutation': (0.5, 2.5)}, {'stall_tolerance': -1e-9},
+])
+def test_settings_just_outside_their_ranges_are_rejected(kwargs: dict) -> None:
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        SearchSettings(**kwargs)
+
+
+@pytest.mark.parametrize('kwargs', [
+    {'mutation': (1e-3, 2.0)}, {'stall_generations': 1}, {'stall_tolerance': 0.0},
+])
+def test_settings_at_the_edges_of_their_ranges_are_accepted(kwargs: dict) -> None:
+    assert all(getattr(SearchSettings(**kwargs), name) == value
+               for name, value in kwargs.items())
+
+
+def test_the_generation_budget_is_the_stop_reason_when_it_runs_out() -> None:
+    result = differential_evolution(sphere, np.array([[-1.0, 1.0]] * 2), SearchSettings(
+        max_generations=3, stall_generations=10, seed=0))
+    assert (result.stop_reason, result.generations) == ('max_generations', 3)
+
+
+def test_a_trial_as_good_as_its_member_replaces_it() -> None:
+    # On a plateau every trial ties its member, and DE keeps the trial (<=): the population
+    # after one generation is exactly the trials.
+    calls = []
+
+    def flat(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return np.zeros(len(x))
+
+    result = differential_evolution(flat, np.array([[-1.0, 1.0]] * 3), SearchSettings(
+        islands=2, max_generations=1, stall_generations=5, seed=3))
+    np.testing.assert_array_equal(result.population.reshape(-1, 3), calls[1])
+    assert not np.array_equal(calls[1], calls[0])
+
+
+def test_progress_reports_the_best_so_far_the_evaluations_and_the_time() -> None:
+    reports = []
+    result = differential_evolution(sphere, np.array([[-1.0, 1.0]] * 3), SearchSettings(
+        islands=2, max_generations=5, stall_generations=10, seed=2), progress=reports.append)
+    size = SearchSettings().island_size(3)
+    assert [r.generation for r in reports] == [1, 2, 3, 4, 5]
+    assert [r.best_cost for r in reports] == result.history[1:].tolist()
+    assert [r.evaluations for r in reports] == [2 * size * (g + 1) for g in range(1, 6)]
+    elapsed = [r.elapsed_s for r in reports]
+    assert 0.0 < elapsed[0] <= elapsed[-1] <= result.elapsed_s < 60.0
+    np.testing.assert_array_equal(reports[-1].best_x, result.best_x)
+    assert float(sphere(reports[-1].best_x)[0]) == reports[-1].best_cost
+
+
+def test_warm_members_are_spread_per_parameter_by_the_range_and_kept_in_bounds() -> None:
+    # A seed outside the box is clipped in; its warm members spread by warm_sigma x the range
+    # of each parameter, independently per parameter, and are clipped to the box.
+    bounds = np.array([[-1.0, 1.0], [0.0, 10.0], [5.0, 6.0], [0.0, 1.0]])
+    calls = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        calls.append(np.array(x))
+        return np.zeros(len(x))
+
+    settings = SearchSettings(islands=1, population_factor=100.0, max_generations=1, seed=4,
+                              warm_share=1.0, warm_sigma=0.05)
+    differential_evolution(objective, bounds, settings, initial=[[0.0, 5.0, 9.0, -2.0]])
+    first = calls[0]
+    assert np.all(first >= bounds[:, 0]) and np.all(first <= bounds[:, 1])
+    np.testing.assert_array_equal(first[0], [0.0, 5.0, 6.0, 0.0])      # the seed, clipped in
+    members = first[1:]
+    spread = np.std(members[:, :2], axis=0) / (0.05 * (bounds[:2, 1] - bounds[:2, 0]))
+    np.testing.assert_allclose(spread, 1.0, rtol=0.2)
+    assert abs(np.corrcoef(members[:, 0], members[:, 1])[0, 1]) < 0.3
+    assert np.mean(members[:, 2] == 6.0) > 0.4                     # clipped at either bound
+    assert np.mean(members[:, 3] == 0.0) > 0.4
+
+
+def test_a_stall_is_no_island_improving_its_own_best_over_the_window() -> None:
+    # The cost of a generation's trials falls 1 % every `window` generations, whatever x is:
+    # over any window of that many generations each island improves by 1 %, so with a
+    # tolerance of 0.5 % the search never stalls; with 2 % it stalls at the first window.
+    window = 6
+
+    def objective_falling_every_window(scale: float):
+        calls = [0]
+
+        def objective(x: np.ndarray) -> np.ndarray:
+            generation = calls[0]
+            calls[0] += 1
+            return np.full(len(x), scale * 0.99 ** (generation // window))
+        return objective
+
+    bounds = np.array([[-1.0, 1.0]] * 2)
+    for scale in (100.0, 1e-3):       # relative improvement, whatever the costs' magnitude
+        for tolerance, stop, generations in ((0.005, 'max_generations', 40),
+                                             (0.02, 'stalled', 6)):
+            result = differential_evolution(
+                objective_falling_every_window(scale), bounds, SearchSettings(
+                    islands=2, max_generations=40, stall_generations=window,
+                    stall_tolerance=tolerance, seed=0))
+            assert (result.stop_reason, result.generations) == (stop, generations), \
+                (scale, tolerance)
+    # After its last fall the cost stays: a stall exactly one window after that fall.
+
+    def falling_then_flat():
+        calls = [0]
+
+        def objective(x: np.ndarray) -> np.ndarray:
+            generation = calls[0]
+            calls[0] += 1
+            return np.full(len(x), 100.0 * 0.9 ** min(generation, 10))
+        return objective
+
+    result = differential_evolution(falling_then_flat(), bounds, SearchSettings(
+        islands=2, max_generations=100, stall_generations=window, stall_tolerance=1e-6,
+        seed=0))
+    assert (result.stop_reason, result.generations) == ('stalled', 10 + window)
+
+
+def test_one_island_still_improving_keeps_the_search_going() -> None:
+    # Island 0 (the objective's first rows) sits at the best cost, 1, from the start; island
+    # 1 improves by 1 % a generation from 100. The best overall never moves, yet the search
+    # must not stall: an island is still improving its own best.
+    size = SearchSettings().island_size(2)
+    calls = [0]
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        generation = calls[0]
+        calls[0] += 1
+        costs = np.full(len(x), 100.0 * 0.99 ** generation)
+        costs[:size] = 1.0
+        return costs
+
+    result = differential_evolution(objective, np.array([[-1.0, 1.0]] * 2), SearchSettings(
+        islands=2, max_generations=30, stall_generations=5, stall_tolerance=0.005, seed=0))
+    assert (result.stop_reason, result.generations) == ('max_generations', 30)
 
 
 @pytest.mark.parametrize('function, half_width', [(rastrigin, 5.12), (rosenbrock, 2.048)])
