@@ -93,11 +93,16 @@ export FREEZE_PY
 # while others edit this tree): MUTATION_SOURCE=/path/to/it. The last line is
 # MUTATION killed=<n> survived=<n> score=<killed/(killed+survived)>; the surviving mutants are
 # listed in $(MUTATION_DIR)/survivors.txt (and judged in test/mutation_survivors.md).
+# MUTATION_TIMEOUT_S: the seconds mutmut adds to a mutant's test-time estimate before it counts
+# as a timeout (mutation.cfg's timeout_constant, 60, for tests whose module fixtures plan); 5
+# for search.py's tests, which plan nothing: a mutant that loops for ever in DE's partner draw
+# then takes 30 s instead of 7 minutes.
 MUTATION_MODULES ?= robustness planner search fault_detection executive portfolio
 MUTATION_TESTS ?= test/core
 MUTATION_SOURCE ?= .
 MUTATION_DIR ?= /tmp/auv_fault_recovery-mutation
 MUTATION_JOBS ?= 2
+MUTATION_TIMEOUT_S ?= 60
 
 mutation: $(STAMP)
 	$(PIP) install -q -r requirements-mutation.txt -c constraints.txt
@@ -106,7 +111,8 @@ mutation: $(STAMP)
 	tar -c -C $(MUTATION_SOURCE) --exclude=__pycache__ auv_fault_recovery test config pytest.ini \
 		setup.cfg \
 		| tar -x -C $(MUTATION_DIR)
-	cat mutation.cfg >> $(MUTATION_DIR)/setup.cfg
+	sed 's/^timeout_constant = .*/timeout_constant = $(MUTATION_TIMEOUT_S)/' mutation.cfg \
+		>> $(MUTATION_DIR)/setup.cfg
 	cd $(MUTATION_DIR) && { \
 		echo 'only_mutate ='; \
 		for module in $(MUTATION_MODULES); do \
