@@ -369,6 +369,18 @@ def test_a_failed_replan_keeps_the_running_plan_and_backs_off() -> None:
     assert [r.kind for r in executive.take_requests()] == ['replan']
 
 
+def flown_by_loop(plan, state: np.ndarray, plan_time: float, duration: float,
+                  faults: FaultState) -> np.ndarray:
+    """Return the state after `duration` s of the open-loop plan's commands on `faults`."""
+    setup = plan.setup
+    state = np.array(state)
+    for k in range(int(round(duration / setup.dt))):
+        command = plan_commands(setup, plan.theta, plan_time + k * setup.dt, state,
+                                setup.start[2])
+        state = simulate_step(VEHICLE, faults, state, command, setup.dt)
+    return state
+
+
 def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     partial = FaultState.healthy(N).with_fault(0, kind='partial', value=0.5)
     executive = RecoveryExecutive(VEHICLE, settings(replan_deviation_m=0.1))
@@ -401,14 +413,9 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     # How far: the running plan flown from the odometry to its end, on the model it was
     # planned on and on the stuck one (a plain loop over its commands).
     running = executive.active.plan
-    ends = []
-    for faults in (partial, stuck):
-        state = on_path.copy()
-        for k in range(int(round((first.start_s + running.setup.horizon - now) / 0.1))):
-            command = plan_commands(running.setup, running.theta,
-                                    now - first.start_s + k * 0.1, state, running.setup.start[2])
-            state = simulate_step(VEHICLE, faults, state, command, 0.1)
-        ends.append(state[:2])
+    left = first.start_s + running.setup.horizon - now
+    ends = [flown_by_loop(running, on_path, now - first.start_s, left, faults)[:2]
+            for faults in (partial, stuck)]
     assert moved > 0.1
     assert moved == pytest.approx(np.linalg.norm(ends[1] - ends[0]), abs=0.005)
     plan, failure = run_request(executive, update, now + 0.2)
@@ -418,12 +425,7 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     assert 0 not in executive.active.plan.setup.driven
     # The update starts where the running plan takes the vehicle with the thruster STUCK: its
     # commands (thruster 0's included, which a stuck rotor ignores) stepped on the stuck model.
-    old = running.setup
-    state = on_path.copy()
-    for k in range(int(round((update.start_s - now) / old.dt))):
-        command = plan_commands(old, running.theta, now - first.start_s + k * old.dt, state,
-                                old.start[2])
-        state = simulate_step(VEHICLE, stuck, state, command, old.dt)
+    state = flown_by_loop(running, on_path, now - first.start_s, update.start_s - now, stuck)
     start = np.array(executive.active.plan.setup.start)
     np.testing.assert_allclose(start[:2], state[:2], rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(start[7:], state[7:], rtol=0.0, atol=1e-9)
