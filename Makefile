@@ -86,69 +86,33 @@ endef
 export FREEZE_PY
 
 # Mutation testing of the modules that carry the method (issue #15), ROS-free tests only; not
-# part of `make test`. mutmut (pinned in requirements-mutation.txt) runs in a scratch copy of the
-# tree, so that no mutant is ever written where other processes import the package, under
-# nice, two workers. Per module: `make mutation MUTATION_MODULES=search`; with fewer tests:
-# MUTATION_TESTS='test/core/test_search.py'; of another checkout (a `git worktree` of a commit,
-# while others edit this tree): MUTATION_SOURCE=/path/to/it. The last line is
-# MUTATION killed=<n> survived=<n> score=<killed/(killed+survived)>; the surviving mutants are
-# listed in $(MUTATION_DIR)/survivors.txt (and judged in test/mutation_survivors.md).
-# MUTATION_TIMEOUT_S: the seconds mutmut adds to a mutant's test-time estimate before it counts
-# as a timeout (mutation.cfg's timeout_constant, 60, for tests whose module fixtures plan); 5
-# for search.py's tests, which plan nothing: a mutant that loops for ever in DE's partner draw
-# then takes 30 s instead of 7 minutes.
+# part of `make test`: test/mutation_run.py runs mutmut (pinned in requirements-mutation.txt,
+# settings in mutation.cfg) module by module, each in a scratch copy of the tree under
+# MUTATION_DIR with the tests that pin it (its TESTS_BY_MODULE), under nice, two workers. The
+# whole set (3858 mutants) takes hours on two cores, so its score is estimated from a seeded
+# sample, MUTATION_SAMPLE of each module's mutants (0.1 by default: within 30 minutes here),
+# printed with its 95 % interval; MUTATION_SAMPLE=1 runs them all. One module:
+# `make mutation MUTATION_MODULES=search`; other tests for every module: MUTATION_TESTS='...'
+# (and MUTATION_TIMEOUT_S, mutmut's timeout constant); another checkout (a `git worktree` of a
+# commit, while others edit this tree): MUTATION_SOURCE=/path/to/it. The last line is
+# MUTATION killed=<n> survived=<n> score=<killed/(killed+survived)>; the survivors are listed
+# in $(MUTATION_DIR)/survivors.txt (and judged in test/mutation_survivors.md).
 MUTATION_MODULES ?= robustness planner search fault_detection executive portfolio
-MUTATION_TESTS ?= test/core
+MUTATION_TESTS ?=
+MUTATION_TIMEOUT_S ?=
 MUTATION_SOURCE ?= .
 MUTATION_DIR ?= /tmp/auv_fault_recovery-mutation
 MUTATION_JOBS ?= 2
-MUTATION_TIMEOUT_S ?= 60
+MUTATION_SAMPLE ?= 0.1
+MUTATION_SEED ?= 0
 
 mutation: $(STAMP)
 	$(PIP) install -q -r requirements-mutation.txt -c constraints.txt
-	rm -rf $(MUTATION_DIR)
-	mkdir -p $(MUTATION_DIR)
-	tar -c -C $(MUTATION_SOURCE) --exclude=__pycache__ auv_fault_recovery test config pytest.ini \
-		setup.cfg \
-		| tar -x -C $(MUTATION_DIR)
-	sed 's/^timeout_constant = .*/timeout_constant = $(MUTATION_TIMEOUT_S)/' mutation.cfg \
-		>> $(MUTATION_DIR)/setup.cfg
-	cd $(MUTATION_DIR) && { \
-		echo 'only_mutate ='; \
-		for module in $(MUTATION_MODULES); do \
-			if [ -f auv_fault_recovery/core/$$module.py ]; then \
-				echo "    auv_fault_recovery/core/$$module.py"; fi; \
-		done; \
-		echo 'pytest_add_cli_args_test_selection ='; \
-		for tests in $(MUTATION_TESTS); do echo "    $$tests"; done; \
-	} >> setup.cfg
-	cd $(MUTATION_DIR) && nice -n 10 $(CURDIR)/$(VENV)/bin/mutmut run \
-		--max-children $(MUTATION_JOBS) > mutmut-run.log 2>&1 \
-		|| { tail -c 3000 mutmut-run.log; exit 1; }
-	cd $(MUTATION_DIR) && $(CURDIR)/$(PY) -c "$$MUTATION_SUMMARY_PY"
-
-# killed: a test failed (or the mutant timed out); survived: every test passed, or no test
-# ran the mutated function.
-define MUTATION_SUMMARY_PY
-import subprocess
-lines = subprocess.run(['$(CURDIR)/$(VENV)/bin/mutmut', 'results', '--all', 'true'],
-                       capture_output=True, text=True, check=True).stdout.splitlines()
-status = dict(line.strip().rsplit(': ', 1) for line in lines if ': ' in line)
-killed = sorted(name for name, s in status.items() if s in ('killed', 'timeout'))
-survived = sorted(name for name, s in status.items() if s in ('survived', 'no tests'))
-other = sorted(f'{name}: {s}' for name, s in status.items()
-               if s not in ('killed', 'timeout', 'survived', 'no tests'))
-with open('survivors.txt', 'w') as out:
-    out.writelines(f'{name}: {status[name]}\n' for name in survived)
-for line in other:
-    print('not counted:', line)
-for name in survived:
-    print('survived:', name, status[name])
-total = len(killed) + len(survived)
-score = len(killed) / total if total else 0.0
-print(f'MUTATION killed={len(killed)} survived={len(survived)} score={score:.3f}')
-endef
-export MUTATION_SUMMARY_PY
+	nice -n 10 $(PY) test/mutation_run.py --mutmut $(CURDIR)/$(VENV)/bin/mutmut \
+		--source $(MUTATION_SOURCE) --work $(MUTATION_DIR) --modules $(MUTATION_MODULES) \
+		--jobs $(MUTATION_JOBS) --sample $(MUTATION_SAMPLE) --seed $(MUTATION_SEED) \
+		$(if $(MUTATION_TESTS),--tests $(MUTATION_TESTS)) \
+		$(if $(MUTATION_TIMEOUT_S),--timeout-s $(MUTATION_TIMEOUT_S))
 
 clean:
 	rm -rf $(VENV) .venv-freeze build install log .pytest_cache
