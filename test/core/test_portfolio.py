@@ -14,6 +14,8 @@
 
 """The portfolio: every strategy on the same noisy runs, one table, the most robust flies."""
 
+import json
+
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackGains, \
     FeedbackSpec
@@ -122,3 +124,21 @@ def test_selectable_keeps_the_reaching_and_the_nearly_best_noisy_share() -> None
 def test_unknown_kinds_are_rejected(plan) -> None:
     with pytest.raises(ValueError, match='kinds'):
         score(plan, kinds=())
+
+
+def test_the_rows_name_every_candidate_with_its_kind_and_scores(plan) -> None:
+    # The plan message's and the demo's portfolio table: one row per candidate, in the table's
+    # order, each with its label, its kind and the covariance analysis's scalars.
+    outcome = score(plan)
+    rows = outcome.as_rows()
+    assert [row['label'] for row in rows] == list(outcome.labels)
+    assert [row['kind'] for row in rows] == list(outcome.kinds)
+    assert set(outcome.kinds) == {'open_loop', 'reallocation', 'tracking'}
+    columns = ('rank', 'cost', 'reward', 'covariance_score', 'reward_normalised',
+               'covariance_normalised', 'score', 'share_within_tolerance', 'share_within_near',
+               'mean_final_error', 'mean_time_to_target')
+    for row, candidate in zip(rows, outcome.table.candidates, strict=True):
+        assert set(row) == {'label', 'kind', *columns}
+        for name in columns:
+            assert row[name] == getattr(candidate, name), name
+    json.dumps(rows)  # the plan message's JSON: raises on a value JSON cannot hold
