@@ -14,14 +14,19 @@
 
 """The recovery computation on the AUV: feasibility, distinct candidates, the selected plan."""
 
+import dataclasses
 import threading
 
+from auv_fault_recovery.core import planner
 from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.feedback import ReallocationFeedback
 from auv_fault_recovery.core.planner import distinct_candidates, plan_recovery, \
     PlannerSettings, RecoveryInfeasible
+from auv_fault_recovery.core.portfolio import fly_selection, score_portfolio
 from auv_fault_recovery.core.rollout import batched_rollout, reference_rollout, \
     RolloutSetup
 from auv_fault_recovery.core.search import SearchSettings
+from auv_fault_recovery.core.seeding import reallocation_seed
 import numpy as np
 import pytest
 
@@ -178,3 +183,71 @@ def test_invalid_planner_settings_are_rejected() -> None:
         PlannerSettings(noise_runs=1)
     with pytest.raises(ValueError, match='covariance_metric'):
         PlannerSettings(covariance_metric='sum')
+    with pytest.raises(ValueError, match='noise_std'):
+        PlannerSettings(noise_std=-0.01)
+    # Noiseless re-simulation is a valid setting (the noisy runs are then the plan's own).
+    assert PlannerSettings(noise_std=0.0).noise_std == 0.0
+
+
+def test_the_summary_says_what_flies_and_its_timings_split_the_total(surge_failure) -> None:
+    plan = plan_recovery(surge_failure, QUICK)
+    summary = plan.summary()
+    assert summary['strategy_label'] == f'policy {plan.selected_rank}'
+    assert summary['predicted_final_error_m'] == plan.predicted_final_error
+    assert summary['generations'] == plan.generations >= 1
+    timings = summary['timings']
+    assert set(timings) == {'search_s', 'noisy_s', 'selection_s', 'total_s'}
+    assert min(timings.values()) >= 0.0
+    assert timings['search_s'] + timings['noisy_s'] + timings['selection_s'] == \
+        pytest.approx(timings['total_s'], rel=1e-9)
+    # Flown through the portfolio: the label of what flies and of the portfolio's pick.
+    outcome = score_portfolio(plan, 4, 0.05, 3, 0.5, 'product', 0.2)
+    index = outcome.labels.index('reallocation')
+    flown = fly_selection(plan, outcome, index).summary()
+    assert flown['strategy_label'] == 'reallocation'
+    assert flown['portfolio_selected'] == outcome.labels[outcome.table.selected]
+    assert [row['label'] for row in flown['portfolio']] == list(outcome.labels)
+
+
+def test_with_a_deadline_the_search_leaves_the_refinement_its_share(
+        surge_failure, monkeypatch) -> None:
+    deadlines = []
+    search = planner.differential_evolution
+
+    def recording(objective, bounds, settings, **kwargs):
+        deadlines.append(settings.deadline_s)
+        return search(objective, bounds, settings, **kwargs)
+
+    monkeypatch.setattr(planner, 'differential_evolution', recording)
+    # Three generations end the search long before its 0.8 s: only the split is looked at.
+    settings = PlannerSettings(search=SearchSettings(max_generations=3, deadline_s=0.8, seed=1),
+                               refine_share=0.25, threads=1)
+    plan_recovery(surge_failure, settings)
+    plan_recovery(surge_failure, dataclasses.replace(settings, refine=False))
+    assert deadlines == [pytest.approx(0.8 * 0.75), 0.8]
+
+
+def test_any_population_factor_gives_candidates_of_the_policys_size(surge_failure) -> None:
+    # Islands of twice the parameter count: the final members are pooled by their own size.
+    plan = plan_recovery(surge_failure, PlannerSettings(
+        search=SearchSettings(max_generations=2, population_factor=2.0, seed=1), threads=1,
+        refine=False))
+    assert plan.candidate_thetas.shape[1] == surge_failure.parameter_count
+    assert len(plan.candidate_thetas) >= 1
+
+
+def test_the_search_starts_from_the_reallocation_laws_seed(surge_failure) -> None:
+    # The seed is the re-allocation law (core/feedback.py, toward the target at the start
+    # depth) flown in the model and projected on the basis; DE keeps the best of its islands.
+    law = ReallocationFeedback(surge_failure.vehicle, surge_failure.faults,
+                               (*surge_failure.target, surge_failure.start[2]),
+                               surge_failure.start[2])
+    seed_cost = batched_rollout(surge_failure, reallocation_seed(surge_failure, law)[None]).cost[0]
+    # Precondition: the nominal re-allocation's seed (seeding's default) is a worse start.
+    nominal_cost = batched_rollout(surge_failure, reallocation_seed(surge_failure)[None]).cost[0]
+    assert seed_cost < 0.5 * nominal_cost
+    settings = PlannerSettings(search=SearchSettings(max_generations=1, seed=1), threads=1,
+                               refine=False)
+    assert plan_recovery(surge_failure, settings).table.candidates[0].cost <= seed_cost
+    unseeded = plan_recovery(surge_failure, dataclasses.replace(settings, feedback_seed=False))
+    assert unseeded.table.candidates[0].cost > seed_cost

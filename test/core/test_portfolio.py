@@ -18,10 +18,12 @@ import json
 
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.feedback import batched_feedback_rollout, FeedbackGains, \
-    FeedbackSpec
+    FeedbackSpec, TrackingFeedback
+from auv_fault_recovery.core.mpc import mpc_noisy_rollouts, MpcSettings, NmpcController, \
+    reference_flight
 from auv_fault_recovery.core.planner import plan_recovery, PlannerSettings
-from auv_fault_recovery.core.portfolio import fly_selection, score_portfolio, selectable, \
-    SHARE_MARGIN
+from auv_fault_recovery.core.portfolio import fly_selection, MpcSpec, score_portfolio, \
+    selectable, SHARE_MARGIN
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, initial_state, \
     RolloutSetup
 from auv_fault_recovery.core.search import SearchSettings
@@ -119,6 +121,11 @@ def test_selectable_keeps_the_reaching_and_the_nearly_best_noisy_share() -> None
     # None reaches: all compete on their share.
     assert selectable(np.full(3, 1.0), np.array([0.0, 0.2, 0.15]), 0.2).tolist() == \
         [False, True, True]
+    # "Within SHARE_MARGIN of the best" includes the margin itself, which shares of M runs
+    # reach: 27 of 30 against 30 of 30.
+    assert SHARE_MARGIN == 0.1
+    shares = np.array([np.mean(np.arange(30) < 27), 1.0])
+    assert selectable(np.zeros(2), shares, 0.2).tolist() == [True, True]
 
 
 def test_unknown_kinds_are_rejected(plan) -> None:
@@ -142,3 +149,37 @@ def test_the_rows_name_every_candidate_with_its_kind_and_scores(plan) -> None:
         for name in columns:
             assert row[name] == getattr(candidate, name), name
     json.dumps(rows)  # the plan message's JSON: raises on a value JSON cannot hold
+
+
+def test_the_feedback_strategies_use_the_given_gains(plan) -> None:
+    gains = FeedbackGains(max_speed=0.3)
+    outcome = score(plan, gains=gains)
+    feedback = [spec for spec, kind in zip(outcome.specs, outcome.kinds) if kind != 'open_loop']
+    assert len(feedback) == 1 + len(plan.candidate_thetas)
+    assert all(spec.gains == gains for spec in feedback)
+
+
+def test_the_nmpc_is_rated_by_its_proxy_on_the_same_noise(plan) -> None:
+    # The NMPC peer as a portfolio strategy (portfolio_mpc): its row is mpc.mpc_noisy_rollouts
+    # of a controller on the plan's model, faults, goal and current, through the same noise;
+    # its prediction is the controller's first solution tracked by feedback.
+    setup = plan.setup
+    outcome = score(plan, kinds=('open_loop', 'mpc'))
+    index = outcome.labels.index('mpc')
+    assert (outcome.kinds[index], outcome.policy_ranks[index]) == ('mpc', 0)
+    assert outcome.specs[index] == MpcSpec((2.0, 0.0, 5.0), 5.0, tuple(setup.current))
+    controller = NmpcController(VEHICLE, setup.faults, (2.0, 0.0, 5.0), 5.0, MpcSettings(),
+                                current_ned=tuple(setup.current))
+    noise = command_noise(setup, RUNS, SIGMA, SEED)
+    proxy = mpc_noisy_rollouts(controller, setup, noise)
+    np.testing.assert_allclose(outcome.table.candidates[index].final_positions,
+                               proxy.final_state[:, :2], atol=1e-9)
+    states, commands = reference_flight(controller, np.array(setup.start), setup.dt,
+                                        setup.current)
+    clean = batched_feedback_rollout(setup, TrackingFeedback(
+        VEHICLE, setup.faults, states, commands, setup.dt, (2.0, 0.0, 5.0), 5.0), record=True)
+    np.testing.assert_allclose(outcome.predicted_states[index], clean.states[0], atol=1e-9)
+    # What the node builds from the spec is the same controller.
+    built = outcome.specs[index].controller(VEHICLE, setup.faults)
+    assert built.vehicle is VEHICLE and built.faults == setup.faults
+    np.testing.assert_array_equal(built.goal, [2.0, 0.0, 5.0])
