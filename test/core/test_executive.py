@@ -101,7 +101,7 @@ def test_idle_until_a_fault_then_waiting_for_what_is_missing() -> None:
     executive.on_goal(0.2, GOAL)
     assert executive.mode == 'planning'
     requests = executive.take_requests()
-    assert [r.kind for r in requests] == ['plan']
+    assert [(r.kind, r.reason) for r in requests] == [('plan', 'new fault set')]
     assert requests[0].start_s == pytest.approx(0.2 + executive.lead_s())
 
 
@@ -211,6 +211,7 @@ def test_periodic_replan_hands_over_bumplessly_on_the_step_grid() -> None:
     executive.tick(now)
     [replan] = executive.take_requests()
     assert replan.kind == 'replan' and replan.reason == 'period'
+    assert executive.status(now)['last_replan_reason'] == 'period'
     steps = (replan.start_s - start) / old.setup.dt
     assert steps == pytest.approx(round(steps)) and replan.start_s >= now + executive.lead_s()
     plan, failure = run_request(executive, replan, now)
@@ -865,3 +866,43 @@ def test_a_fault_set_change_names_the_faulty_thrusters() -> None:
         events(executive)
     executive.on_faults(0.1, FaultState.healthy(N))
     assert ('log', 'warn', 'fault set changed: all healthy') in events(executive)
+
+
+def test_the_hold_keeps_the_depth_of_the_fault_from_the_latest_odometry() -> None:
+    # While the first plan is computed the vertical thrusters hold the depth the vehicle had
+    # at the fault (5 m), from the latest odometry; the horizontal ones are off.
+    executive = started()
+    deeper = initial_state(VEHICLE, position=(0.0, 0.0, 5.3))
+    executive.on_odometry(0.3, deeper)
+    expected = hold_commands(VEHICLE, DEAD, deeper, 5.0)
+    assert np.any(expected != 0.0)
+    np.testing.assert_array_equal(executive.tick(0.4), expected)
+
+
+def test_a_missing_plan_is_not_refined_in_its_last_min_replan_horizon() -> None:
+    # The refinement would not finish before the mission ends: a plan predicted 1 m off is
+    # refined 0.5 s into its flight, not 9 s in (the replan would start a lead later, with
+    # less than min_replan_horizon_s = 2 s of the 10 s left).
+    requested = []
+    for flown_s in (0.5, 9.0):
+        executive = started(planner=EndErrorPlanner([1.0]), replan_end_error_m=0.2,
+                            min_replan_horizon_s=2.0)
+        [first] = complete(executive, 0.1)
+        now = first.start_s + flown_s
+        executive.on_odometry(now, rest_state())
+        executive.tick(now)
+        requested.append([r.reason for r in executive.take_requests()])
+    assert requested == [['plan ends 1.00 m from the goal'], []]
+
+
+def test_a_fault_after_a_recovery_to_health_starts_afresh() -> None:
+    # The fault cleared (the thruster came back), then failed again: a new plan, and the
+    # current estimate of the first fault's flight is not carried into it.
+    executive = started()
+    complete(executive, 0.1)
+    executive.on_faults(1.0, FaultState.healthy(N))
+    assert executive.mode == 'idle'
+    executive.on_faults(2.0, DEAD)
+    assert executive.mode == 'planning'
+    assert [r.kind for r in executive.take_requests()] == ['plan']
+    np.testing.assert_array_equal(executive.status(2.0)['current_estimate_ned'], [0.0, 0.0, 0.0])
