@@ -196,7 +196,11 @@ def test_each_fault_kind_isolated_and_estimated(vehicle: VehicleConfig, thruster
         assert final.stuck_command[thruster] == pytest.approx(value, abs=0.1)
     else:
         assert final.efficiency[thruster] == pytest.approx(1.0, abs=0.1)
-    assert detector.diagnostics()[thruster].state == 'faulty'
+    diagnostics = detector.diagnostics()[thruster]
+    assert diagnostics.state == 'faulty'
+    # The diagnostics' residual is their measured minus expected thrust (filtered, N).
+    assert diagnostics.residual == pytest.approx(diagnostics.measured - diagnostics.expected,
+                                                 abs=1e-12)
 
 
 @pytest.mark.parametrize('value, seed', [(0.3, 1), (0.3, 2), (0.5, 1), (-0.3, 0), (-0.3, 1),
@@ -219,6 +223,23 @@ def test_the_first_stuck_report_is_the_settled_rotor_not_its_spin_down(
     first_t, first_value = stuck[0]
     assert first_value == pytest.approx(value, abs=0.02)
     assert first_t <= FAULT_START + 2.5
+
+
+@pytest.mark.parametrize('value', [0.3, 0.5])
+def test_a_long_persistence_reports_the_settled_stuck_command_first(
+        vehicle: VehicleConfig, value: float) -> None:
+    # persistence_s of 3 s outlasts the rotor's spin-down (SETTLED_TIME_CONSTANTS lags): the
+    # first report is already stuck, with its command, not partial first.
+    fault = FaultState.healthy(N).with_fault(1, kind='stuck', value=value)
+    detector = FaultDetector(vehicle, DetectorConfig(persistence_s=3.0))
+    changes = run(detector, thruster_data(
+        vehicle, smooth_commands(vehicle, seed=11, low=0.6, signs=np.ones(N)),
+        fault_from(FAULT_START, fault), FAULT_START + 8.0, seed=1))
+    assert changes, 'never reported'
+    first_t, first = changes[0]
+    assert flagged(first) == {1} and first.kind(1) == 'stuck'
+    assert first.stuck_command[1] == pytest.approx(value, abs=0.02)
+    assert FAULT_START + 3.0 <= first_t <= FAULT_START + 5.0
 
 
 def test_stuck_thruster_found_while_commanded_nothing(vehicle: VehicleConfig) -> None:
