@@ -251,3 +251,17 @@ def test_the_search_starts_from_the_reallocation_laws_seed(surge_failure) -> Non
     assert plan_recovery(surge_failure, settings).table.candidates[0].cost <= seed_cost
     unseeded = plan_recovery(surge_failure, dataclasses.replace(settings, feedback_seed=False))
     assert unseeded.table.candidates[0].cost > seed_cost
+
+
+def test_the_recorded_noisy_paths_are_the_tables_runs(surge_failure) -> None:
+    # record_noisy_paths (the demo's and recovery/path's figures): candidate c's run m from the
+    # start to the final position the covariance analysis scored.
+    plan = plan_recovery(surge_failure, dataclasses.replace(QUICK, record_noisy_paths=True))
+    paths = plan.noisy_paths
+    assert paths.shape == (len(plan.candidate_thetas), QUICK.noise_runs,
+                           surge_failure.steps + 1, 2)
+    np.testing.assert_array_equal(paths[:, :, 0], np.broadcast_to(
+        np.array(surge_failure.start[:2]), paths.shape[:2] + (2,)))
+    for c, candidate in enumerate(plan.table.candidates):
+        np.testing.assert_array_equal(paths[c, :, -1], candidate.final_positions)
+    assert plan_recovery(surge_failure, QUICK).noisy_paths is None
