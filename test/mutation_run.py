@@ -37,6 +37,7 @@ test passed, or no test ran the mutated function.
 """
 
 import argparse
+from collections import Counter
 import math
 from pathlib import Path
 import random
@@ -160,21 +161,19 @@ def mutate_module(options, module: str) -> tuple:
     prepare(options.source, work, module, tests, timeout_s)
     log = work / 'mutmut-run.log'
     print(f'{module}: tests {" ".join(tests)}, timeout constant {timeout_s:g} s', flush=True)
-    if options.sample >= 1.0:
-        if run_mutmut(options.mutmut, options.jobs, [], work) != 0:
-            raise RuntimeError(f'mutmut failed on {module}:\n{log.read_text()[-3000:]}')
-        status = results(options.mutmut, work)
-        return status, list(status)
-    run_mutmut(options.mutmut, options.jobs, [NO_MUTANT], work)
-    if 'nothing matches' not in log.read_text():
-        raise RuntimeError(f'mutmut failed before running the mutants of {module}:\n'
-                           f'{log.read_text()[-3000:]}')
-    everything = results(options.mutmut, work)
-    chosen = sample_names(list(everything), options.sample, options.seed)
-    print(f'{module}: {len(chosen)} of {len(everything)} mutants', flush=True)
+    chosen = []      # empty: mutmut runs every mutant
+    if options.sample < 1.0:
+        run_mutmut(options.mutmut, options.jobs, [NO_MUTANT], work)
+        if 'nothing matches' not in log.read_text():
+            raise RuntimeError(f'mutmut failed before running the mutants of {module}:\n'
+                               f'{log.read_text()[-3000:]}')
+        everything = results(options.mutmut, work)
+        chosen = sample_names(list(everything), options.sample, options.seed)
+        print(f'{module}: {len(chosen)} of {len(everything)} mutants', flush=True)
     if run_mutmut(options.mutmut, options.jobs, chosen, work) != 0:
         raise RuntimeError(f'mutmut failed on {module}:\n{log.read_text()[-3000:]}')
-    return results(options.mutmut, work), chosen
+    status = results(options.mutmut, work)
+    return status, chosen or list(status)
 
 
 def main() -> int:
@@ -216,9 +215,10 @@ def main() -> int:
         print(f'not counted: {name}: {status[name]}')
     for name in survived:
         print(f'survived: {name} {status[name]}')
-    for module in sorted({module_of(name) for name in killed + survived}):
-        k = sum(module_of(name) == module for name in killed)
-        s = sum(module_of(name) == module for name in survived)
+    killed_by_module = Counter(map(module_of, killed))
+    survived_by_module = Counter(map(module_of, survived))
+    for module in sorted(killed_by_module | survived_by_module):
+        k, s = killed_by_module[module], survived_by_module[module]
         print(f'{module}: killed {k}, survived {s}, score {k / (k + s):.3f}')
     total = len(killed) + len(survived)
     score = len(killed) / total if total else 0.0
