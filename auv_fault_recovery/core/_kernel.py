@@ -100,6 +100,11 @@ def _build_rollout(passes_digest: int):
                         phi = features[k, i]
                         for s in range(n_candidates):
                             commands[j, s] += thetas_t[offset + i, s] * phi
+                    # Clipped before the noise, as the node sends it (rollout, step 1).
+                    lo = command_lo[j]
+                    hi = command_hi[j]
+                    for s in range(n_candidates):
+                        commands[j, s] = min(max(commands[j, s], lo), hi)
                 elif roles[j] == ROLE_DEPTH_HOLD:
                     sign = depth_sign[j]
                     for s in range(n_candidates):

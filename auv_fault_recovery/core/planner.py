@@ -153,10 +153,7 @@ class RecoveryPlan:
 
     def driven_commands(self, t: float) -> np.ndarray:
         """Return the policy's commands for the driven thrusters at plan time t (clipped)."""
-        raw = self.setup.policy_commands(self.theta, np.array([t]))[0]
-        vehicle = self.setup.vehicle
-        driven = list(self.setup.driven)
-        return np.clip(raw, vehicle.command_min[driven], vehicle.command_max[driven])
+        return self.setup.driven_commands(self.theta, np.array([t]))[0]
 
     def summary(self) -> dict:
         """Return a JSON-friendly summary: selection, tables, timings."""

@@ -38,11 +38,10 @@ import numpy as np
 def plan_commands(setup: RolloutSetup, theta: np.ndarray, t: float, state: np.ndarray,
                   z_ref: float) -> np.ndarray:
     """Return the full command vector of a plan at plan time t: policy, depth hold, zeros."""
-    vehicle, driven = setup.vehicle, list(setup.driven)
-    command = hold_commands(vehicle, setup.faults, state, z_ref)
+    driven = list(setup.driven)
+    command = hold_commands(setup.vehicle, setup.faults, state, z_ref)
     if driven and 0.0 <= t < setup.horizon:
-        raw = setup.policy_commands(theta, np.array([t]))[0]
-        command[driven] = np.clip(raw, vehicle.command_min[driven], vehicle.command_max[driven])
+        command[driven] = setup.driven_commands(theta, np.array([t]))[0]
     return command
 
 

@@ -16,11 +16,17 @@
 Rollouts of time-dependent policies: a scalar reference and the batched fast path.
 
 One rollout step, in order (t_k = k dt):
-  1. commands: the policy theta_j^T phi(t_k) on the driven thrusters, the depth-hold PD law on
-     the other controllable vertical thrusters (they keep the depth planning started at), 0 on
-     the rest; then Gaussian command noise, if any, on every thruster (paper, Sec. IV-C);
-  2. saturation at each thruster's command limits (the driver clips: noise pushing a saturated
-     command further out has no effect, the bias of the paper's Sec. V);
+  1. commands: the policy theta_j^T phi(t_k) on the driven thrusters, clipped to their command
+     limits (RolloutSetup.driven_commands: what the recovery node publishes), the depth-hold PD
+     law on the other controllable vertical thrusters (they keep the depth planning started
+     at), 0 on the rest; then Gaussian command noise, if any, on every thruster (paper,
+     Sec. IV-C). The paper added the noise to the raw policy output, so that noise on a
+     command past its limit had no effect (the bias of its Sec. V); the node never sends such a
+     command, and the vehicle's noise acts on the one it sends: on a saturated thruster it
+     lowers the thrust half the time. Noise on the raw output hid that from the noisy runs
+     where it matters most (a DE plan for a sway thruster stuck at 0.3, goal 3 m ahead, asks
+     beyond the surge limits on 82 % of its steps, by 0.15 on average);
+  2. saturation at each thruster's command limits (the driver clips);
   3. faults: a stuck rotor follows its stuck command whatever is asked;
   4. rotor lag: exact zero-order-hold step of the first-order lag;
   5. thrust f_j = alpha_j sign_j max_thrust_j |s_j| s_j and tau = B f;
@@ -176,15 +182,14 @@ def reference_rollout(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray 
     perturbation: optional single-run model perturbation (S = 1, e.g. perturbation.row(i)):
         the run flies run_model(setup, perturbation), in setup.current plus its current.
     """
-    theta = np.asarray(theta, dtype=float).reshape(len(setup.driven), setup.basis.size)
     n = setup.vehicle.thruster_count
-    features = setup.features()
+    sent = setup.driven_commands(theta, setup.step_times())        # (K, driven), clipped
 
     def policy(k: int, state: np.ndarray) -> np.ndarray:
         command = np.zeros(n)
         for j in range(n):
             if setup.roles[j] == ROLE_DRIVEN:
-                command[j] = theta[setup.driven.index(j)] @ features[k]
+                command[j] = sent[k, setup.driven.index(j)]
             elif setup.roles[j] == ROLE_DEPTH_HOLD:
                 command[j] = depth_hold_command(setup, state, j)
         return command

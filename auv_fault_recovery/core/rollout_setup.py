@@ -168,6 +168,17 @@ class RolloutSetup:
         return basis.commands(theta, np.atleast_1d(np.asarray(t, dtype=float)) +
                               self.basis_offset)
 
+    def driven_commands(self, theta: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """
+        Return the commands (len(t), driven) theta sends at plan times t: clipped to the limits.
+
+        What the recovery node publishes (RecoveryPlan.driven_commands) and what the rollouts
+        add their command noise to (rollout's module docstring, step 1).
+        """
+        driven = list(self.driven)
+        return np.clip(self.policy_commands(theta, t), self.vehicle.command_min[driven],
+                       self.vehicle.command_max[driven])
+
     def with_changes(self, **changes) -> 'RolloutSetup':
         """Return a copy with some fields changed (driven and roles derived again)."""
         fields = {name: getattr(self, name) for name in (

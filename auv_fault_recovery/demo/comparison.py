@@ -310,7 +310,7 @@ def _policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
                   current_ned: np.ndarray | None) -> np.ndarray:
     """Fly one open-loop policy (setup's commands) on another physics; (M, K + 1, 2) paths."""
     driven = list(setup.driven)
-    driven_commands = setup.policy_commands(theta, setup.step_times())     # (K, driven)
+    driven_commands = setup.driven_commands(theta, setup.step_times())     # (K, driven)
     hold = [j for j, role in enumerate(setup.roles) if role == ROLE_DEPTH_HOLD]
     runs, steps, n = noise.shape
     paths = np.empty((runs, steps + 1, 2))

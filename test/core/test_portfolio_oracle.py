@@ -25,13 +25,15 @@ eligibility rule written out here: the noiseless flight ends within near_m (all,
 does), and the share of noisy runs within near_m is at most SHARE_MARGIN below the best of
 those. Nothing of robustness.py or portfolio.py is used for an expected value.
 
-Two scenarios, from rest at 5 m depth, each a 40-generation search, of 25 tried (five search
-seeds, five faults and goals) where a part of the eligibility rule decides the selection:
+Two scenarios, from rest at 5 m depth, each a 40-generation search, where a part of the
+eligibility rule decides the selection ('reach' one of 25 tried: five search seeds, five faults
+and goals; 'share' the one of 210 tried, ten seeds, three faults, seven goals, since the noise
+acts on the clipped commands):
   - 'reach' (surge_starboard dead, goal (2, 2) m, seed 3): at the default alpha the lowest
     eq. (6) score belongs to a strategy whose noiseless flight misses; re-allocation flies;
-  - 'share' (sway dead, goal (-1, 2) m, seed 5): at alpha = 1 the lowest score among the
-    strategies that reach noiselessly is policy 1's, which ends within near_m in 1 of 8 noisy
-    runs against re-allocation's 3: the share rule flies re-allocation.
+  - 'share' (sway dead, goal (1, -2) m, seed 9): at alpha = 1 the lowest score among the
+    strategies that reach noiselessly is policy 2's, which ends within near_m in 1 of 8 noisy
+    runs against re-allocation's 6: the share rule flies re-allocation.
 Each test asserts the precondition it needs, so that a change which removes it says so
 instead of passing vacuously.
 """
@@ -57,7 +59,7 @@ SHARE_MARGIN = 0.1
 UNCERTAINTY = UncertaintyModel()
 
 
-SCENARIOS = {'reach': (SURGE_STARBOARD, (2.0, 2.0), 3), 'share': (SWAY, (-1.0, 2.0), 5)}
+SCENARIOS = {'reach': (SURGE_STARBOARD, (2.0, 2.0), 3), 'share': (SWAY, (1.0, -2.0), 9)}
 
 
 @pytest.fixture(scope='module')

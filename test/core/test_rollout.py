@@ -332,9 +332,12 @@ def sway_only_policy(setup: RolloutSetup, command: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize('command, sigma', [(0.5, 0.1), (-0.5, 0.1), (0.6, 0.1), (0.1, 0.05),
-                                            (-0.2, 0.05)])
+                                            (-0.2, 0.05), (1.5, 0.02), (-3.0, 0.1)])
 def test_saturation_biases_the_mean_applied_command(surge_failure, command: float,
                                                     sigma: float) -> None:
+    # The policy's command is clipped to the limits before the noise, as the node sends it:
+    # a policy asking far past the limit (1.5 against 0.5, 50 sigma) still feels the noise,
+    # inwards; on the raw output the noise would have had no effect at all.
     runs = 200
     theta = np.tile(sway_only_policy(surge_failure, command), (runs, 1))
     noise = command_noise(surge_failure, runs, sigma, seed=11)
@@ -342,7 +345,7 @@ def test_saturation_biases_the_mean_applied_command(surge_failure, command: floa
     lo = surge_failure.vehicle.command_min[SWAY]
     hi = surge_failure.vehicle.command_max[SWAY]
     assert lo == -0.5 and hi == 0.5
-    expected = expected_clipped_mean(command, sigma, lo, hi)
+    expected = expected_clipped_mean(min(max(command, lo), hi), sigma, lo, hi)
     error = applied.std() / math.sqrt(applied.size)       # independent samples
     assert applied.mean() == pytest.approx(expected, abs=5.0 * error)
     nominal = min(max(command, lo), hi)
@@ -351,6 +354,35 @@ def test_saturation_biases_the_mean_applied_command(surge_failure, command: floa
         assert abs(applied.mean()) < abs(nominal) - 20.0 * error
     else:
         assert applied.mean() == pytest.approx(nominal, abs=5.0 * error)   # unbiased
+
+
+def test_the_noise_acts_on_the_command_the_node_sends(surge_failure) -> None:
+    # The noisy runs fly what the vehicle meets: the node publishes the policy clipped to the
+    # limits (RecoveryPlan.driven_commands), the vehicle adds its noise to that. Rebuilt here
+    # from the basis and the limits, step by step with simulate_step, for a policy past its
+    # limits on most steps.
+    setup = surge_failure
+    vehicle = setup.vehicle
+    theta = random_thetas(setup, 1, np.random.default_rng(7))[0] * 2.0
+    driven = list(setup.driven)
+    raw = setup.basis.commands(theta.reshape(len(driven), -1), setup.step_times())
+    sent = np.clip(raw, vehicle.command_min[driven], vehicle.command_max[driven])
+    assert np.mean(sent != raw) > 0.3
+    noise = command_noise(setup, 1, 0.05, seed=5)[0]
+    state = np.array(setup.start)
+    hold = {HEAVE_BOW: 1.0, HEAVE_STERN: 1.0}
+    for k in range(setup.steps):
+        command = np.zeros(vehicle.thruster_count)
+        command[driven] = sent[k]
+        for j, sign in hold.items():
+            depth = vehicle.depth_hold
+            command[j] = sign * math.copysign(1.0, vehicle.thrusters[j].direction[2]) * (
+                -depth.kp * (state[2] - setup.start[2]) - depth.kd * state[9])
+        state = simulate_step(vehicle, setup.faults, state, command + noise[k], setup.dt)
+    batched = batched_rollout(setup, theta[None, :], noise[None])
+    np.testing.assert_allclose(batched.final_state[0], state, **TOLERANCE)
+    np.testing.assert_allclose(reference_rollout(setup, theta, noise).final_state, state,
+                               **TOLERANCE)
 
 
 @pytest.mark.parametrize('command', [0.5, -0.5])
