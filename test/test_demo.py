@@ -266,6 +266,29 @@ def test_reallocation_uses_processes_like_one(tmp_path: Path) -> None:
     assert np.array_equal(one, two)
 
 
+def test_the_reallocation_row_is_the_kernels_flight_of_the_law(tmp_path: Path) -> None:
+    # Row (b) flies the law strategy:=reallocation flies: the demo's loop on the model, and
+    # under the mock's conditions with the same truth, equals the compiled feedback kernel.
+    from auv_fault_recovery.core.feedback import batched_feedback_rollout, ReallocationFeedback
+    from auv_fault_recovery.core.uncertainty import ModelPerturbation
+    record, _, _ = _synthetic_run(tmp_path)
+    setup = comparison.analyse_plan(record, comparison=False).setup.with_changes(horizon=6.0)
+    noise = command_noise(setup, 3, 0.02, 3)
+    law = ReallocationFeedback(setup.vehicle, setup.faults, (*setup.target, 5.0), 5.0)
+    kernel = batched_feedback_rollout(setup, law, noise, record=True).states[:, :, :2]
+    loop = comparison.feedback_paths(setup, 5.0, noise, reallocate=True)
+    assert np.max(np.abs(loop - kernel)) <= 1e-9
+    conditions = comparison.RunConditions(damping_scale=0.8, thrust_scale=0.7,
+                                          current_east=0.05)
+    truth = ModelPerturbation(thrust_scale=np.full(3, 0.7), added_mass_scale=np.ones(3),
+                              damping_scale=np.full(3, 0.8),
+                              current_ned=np.tile([0.0, 0.05, 0.0], (3, 1)))
+    kernel = batched_feedback_rollout(setup, law, noise, truth, record=True).states[:, :, :2]
+    loop = comparison.feedback_paths(setup, 5.0, noise, reallocate=True, conditions=conditions)
+    assert np.max(np.abs(loop - kernel)) <= 1e-9
+    assert np.max(np.abs(loop - comparison.feedback_paths(setup, 5.0, noise, True))) > 1e-3
+
+
 def _unisolated_record(final_x: float) -> dict:
     """Return a run whose fault was never isolated: the vehicle drives to x = final_x."""
     n = VEHICLE.thruster_count

@@ -66,7 +66,7 @@ from auv_fault_recovery.core.feedback import ReallocationFeedback
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.robustness import COVARIANCE_METRICS, score_candidates
 from auv_fault_recovery.core.rollout import batched_rollout, command_noise, \
-    depth_hold_command, ROLE_DEPTH_HOLD, RolloutSetup, simulate_step
+    depth_hold_command, loop_rollout, ROLE_DEPTH_HOLD, RolloutSetup
 from auv_fault_recovery.core.uncertainty import perturbed_vehicle
 from auv_fault_recovery.core.vehicle import VehicleConfig
 from auv_fault_recovery.demo.analysis import flown_metrics, recovery_plan
@@ -253,9 +253,28 @@ def _split(noise: np.ndarray, jobs: int) -> list:
     return np.array_split(noise, jobs)
 
 
-def _feedback_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultState,
-                    start: np.ndarray, goal: np.ndarray, noise: np.ndarray, dt: float,
-                    usable_faults: FaultState | None,
+def _truth_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
+                 current_ned: np.ndarray | None, noise: np.ndarray, command_at,
+                 reset=None) -> np.ndarray:
+    """
+    Fly command_at(k, state) through each noise sequence on the truth; (M, K + 1, 2) paths.
+
+    The controller (command_at, computed on the setup's model) sees the true state; the physics
+    is the truth vehicle with the true faults in the current (rollout.loop_rollout on the setup
+    with those put in). reset() before each run.
+    """
+    current = (0.0, 0.0, 0.0) if current_ned is None else tuple(current_ned)
+    flown = setup.with_changes(vehicle=truth, faults=faults, driven=(), current=current)
+    paths = np.empty((noise.shape[0], setup.steps + 1, 2))
+    for m in range(noise.shape[0]):
+        if reset is not None:
+            reset()
+        paths[m] = loop_rollout(flown, command_at, noise[m]).states[:, :2]
+    return paths
+
+
+def _feedback_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
+                    goal: np.ndarray, noise: np.ndarray, usable_faults: FaultState | None,
                     current_ned: np.ndarray | None) -> np.ndarray:
     """
     Fly a feedback controller through each noise sequence; return (M, K + 1, 2) paths.
@@ -263,23 +282,14 @@ def _feedback_paths(model: VehicleConfig, truth: VehicleConfig, faults: FaultSta
     usable_faults None: the nominal controller, every thruster assumed usable (a); else the
     re-allocation law over the thrusters those faults leave controllable (b).
     """
+    model, dt = setup.vehicle, setup.dt
     if usable_faults is None:
         nominal = NominalController(model)
         reset, command = nominal.reset, lambda k, state: nominal.command(state, goal)
     else:
         law = ReallocationFeedback(model, usable_faults, tuple(goal), float(goal[2]))
         reset, command = law.reset, lambda k, state: law.command(k * dt, state)
-    runs, steps, _ = noise.shape
-    paths = np.empty((runs, steps + 1, 2))
-    for m in range(runs):
-        reset()
-        state = np.array(start, dtype=float)
-        paths[m, 0] = state[:2]
-        for k in range(steps):
-            state = simulate_step(truth, faults, state, command(k, state) + noise[m, k], dt,
-                                  current_ned=current_ned)
-            paths[m, k + 1] = state[:2]
-    return paths
+    return _truth_paths(setup, truth, faults, current_ned, noise, command, reset)
 
 
 def feedback_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallocate: bool,
@@ -296,13 +306,12 @@ def feedback_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallo
     """
     conditions = conditions or RunConditions()
     truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
-    start = np.array(setup.start)
     goal = np.array([setup.target[0], setup.target[1], float(goal_z)])
     usable = setup.faults if reallocate else None
     faults = conditions.true_faults(setup.faults)
     return _parallel(_feedback_paths,
-                     [(setup.vehicle, truth, faults, start, goal, chunk, setup.dt, usable,
-                       conditions.current_ned) for chunk in _split(noise, jobs)], jobs)
+                     [(setup, truth, faults, goal, chunk, usable, conditions.current_ned)
+                      for chunk in _split(noise, jobs)], jobs)
 
 
 def _policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
@@ -312,20 +321,14 @@ def _policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
     driven = list(setup.driven)
     driven_commands = setup.driven_commands(theta, setup.step_times())     # (K, driven)
     hold = [j for j, role in enumerate(setup.roles) if role == ROLE_DEPTH_HOLD]
-    runs, steps, n = noise.shape
-    paths = np.empty((runs, steps + 1, 2))
-    for m in range(runs):
-        state = np.array(setup.start, dtype=float)
-        paths[m, 0] = state[:2]
-        for k in range(steps):
-            command = np.zeros(n)
-            command[driven] = driven_commands[k]
-            for j in hold:
-                command[j] = depth_hold_command(setup, state, j)
-            state = simulate_step(truth, faults, state, command + noise[m, k], setup.dt,
-                                  current_ned=current_ned)
-            paths[m, k + 1] = state[:2]
-    return paths
+
+    def command_at(k: int, state: np.ndarray) -> np.ndarray:
+        command = np.zeros(setup.vehicle.thruster_count)
+        command[driven] = driven_commands[k]
+        for j in hold:
+            command[j] = depth_hold_command(setup, state, j)
+        return command
+    return _truth_paths(setup, truth, faults, current_ned, noise, command_at)
 
 
 def policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
@@ -386,29 +389,20 @@ def outcome_metrics(paths: np.ndarray, target: Sequence[float], tolerance: float
     }
 
 
-def _mpc_paths(model: VehicleConfig, believed: FaultState, truth: VehicleConfig,
-               faults: FaultState, start: np.ndarray, goal: np.ndarray, noise: np.ndarray,
-               dt: float, current_ned: np.ndarray | None) -> np.ndarray:
+def _mpc_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
+               goal: np.ndarray, noise: np.ndarray,
+               current_ned: np.ndarray | None) -> np.ndarray:
     """Fly core.mpc.NmpcController (synchronous) through each noise sequence; (M, K + 1, 2)."""
     from auv_fault_recovery.core.mpc import NmpcController
     # Like (a)-(d), the controller knows the nominal model and the reported faults, not the
     # current (its disturbance estimate stays zero).
-    controller = NmpcController(model, believed, goal, z_ref=float(start[2]))
-    runs, steps, _ = noise.shape
-    paths = np.empty((runs, steps + 1, 2))
+    controller = NmpcController(setup.vehicle, setup.faults, goal, z_ref=float(setup.start[2]))
     try:
-        for m in range(runs):
-            controller.reset()
-            state = np.array(start, dtype=float)
-            paths[m, 0] = state[:2]
-            for k in range(steps):
-                command = controller.command(k * dt, state)
-                state = simulate_step(truth, faults, state, command + noise[m, k], dt,
-                                      current_ned=current_ned)
-                paths[m, k + 1] = state[:2]
+        return _truth_paths(setup, truth, faults, current_ned, noise,
+                            lambda k, state: controller.command(k * setup.dt, state),
+                            controller.reset)
     finally:
         controller.close()
-    return paths
 
 
 def mpc_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, jobs: int = 1,
@@ -418,9 +412,8 @@ def mpc_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, jobs: int =
     truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
     goal = np.array([setup.target[0], setup.target[1], float(goal_z)])
     return _parallel(_mpc_paths,
-                     [(setup.vehicle, setup.faults, truth, conditions.true_faults(setup.faults),
-                       np.array(setup.start), goal, chunk, setup.dt, conditions.current_ned)
-                      for chunk in _split(noise, jobs)], jobs)
+                     [(setup, truth, conditions.true_faults(setup.faults), goal, chunk,
+                       conditions.current_ned) for chunk in _split(noise, jobs)], jobs)
 
 
 def mpc_available() -> bool:
