@@ -370,13 +370,12 @@ def test_the_noise_acts_on_the_command_the_node_sends(surge_failure) -> None:
     assert np.mean(sent != raw) > 0.3
     noise = command_noise(setup, 1, 0.05, seed=5)[0]
     state = np.array(setup.start)
-    hold = {HEAVE_BOW: 1.0, HEAVE_STERN: 1.0}
+    depth = vehicle.depth_hold
     for k in range(setup.steps):
         command = np.zeros(vehicle.thruster_count)
         command[driven] = sent[k]
-        for j, sign in hold.items():
-            depth = vehicle.depth_hold
-            command[j] = sign * math.copysign(1.0, vehicle.thrusters[j].direction[2]) * (
+        for j in (HEAVE_BOW, HEAVE_STERN):      # healthy: the PD law along their direction
+            command[j] = math.copysign(1.0, vehicle.thrusters[j].direction[2]) * (
                 -depth.kp * (state[2] - setup.start[2]) - depth.kd * state[9])
         state = simulate_step(vehicle, setup.faults, state, command + noise[k], setup.dt)
     batched = batched_rollout(setup, theta[None, :], noise[None])
