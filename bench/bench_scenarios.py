@@ -40,12 +40,18 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
     predicted (noiseless planning model) final error, over the 'paper' method's flights (the
     covariance selection, first plan, no replan; the search bounded by the flight's
     generations, not by the node's deadline);
-  scenarios_wall_s: the campaign's wall time.
+  scenarios_wall_s: the campaign's wall time;
+  with --detection monitor (the fault monitor's detector in the loop instead of the fixed
+    detection latency, core/closed_loop.py): scenarios_detection_s_p50 and _p95 (fault to the
+    first fault set the recovery was told, over the recovery's flights), and
+    scenarios_first_isolation_other_kind (share of them first told another fault kind than
+    the true one, e.g. a stuck rotor first isolated as partial).
 Targets (#10): success_recovery >= 0.95 and above every single method, worst_class_margin >= 0,
 final_error_p95_m_recovery <= 0.15 m.
 """
 
 import argparse
+from dataclasses import replace
 import math
 import os
 from pathlib import Path
@@ -85,6 +91,25 @@ def selected_policy_errors(rows) -> list:
     return first_plan_errors(rows, lambda row: row['method'] == 'paper')
 
 
+def first_isolation_kind(row: dict) -> str:
+    """Return the kind the recovery was first told the faulty thruster has ('' if not told)."""
+    told = extra_fields(row).get('first_isolation') or ''
+    for part in told.split(', '):
+        name, _, rest = part.partition(' ')
+        if name == row['thruster_name']:
+            return rest.split(' ')[0]
+    return ''
+
+
+def detection_figures(rows) -> tuple:
+    """Return (detection times s, share first isolated as another kind) of recovery flights."""
+    told = [row for row in flown(rows) if row['method'] == 'recovery']
+    times = [float(extra_fields(row).get('detection_s', math.nan)) for row in told]
+    other = [first_isolation_kind(row) != row['fault_type'] for row in told]
+    share = sum(other) / len(other) if other else math.nan
+    return [t for t in times if math.isfinite(t)], share
+
+
 def main() -> None:
     """Run the matrix and print the BENCH lines."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -96,13 +121,20 @@ def main() -> None:
     parser.add_argument('--output', type=Path, default=None,
                         help='default results/bench_scenarios[-full]')
     parser.add_argument('--resume', action='store_true', help='keep the rows already there')
+    parser.add_argument('--detection', choices=('latency', 'monitor'), default=None,
+                        help='how the recovery learns of the fault (FlightScenario.detection); '
+                        'default: the campaign YAML setting (latency)')
     options = parser.parse_args()
     path = options.config or bundled_config_path(
         'campaign_default.yaml' if options.full else 'campaign_reduced.yaml')
     output = options.output or Path('results') / (
-        'bench_scenarios-full' if options.full else 'bench_scenarios')
+        ('bench_scenarios-full' if options.full else 'bench_scenarios') +
+        ('-monitor' if options.detection == 'monitor' else ''))
     names = load_default_vehicle().thruster_names
     config = load_campaign_config(path, names)
+    if options.detection is not None:
+        common = {**dict(config.common), 'detection': options.detection}
+        config = replace(config, common=tuple(sorted(common.items())))
     methods = runner.flight_methods(config.flight, config.methods)
     specs = expand(config, methods, names)[:options.limit]
     if not options.resume:
@@ -143,6 +175,12 @@ def main() -> None:
         print(f'BENCH plan_noiseless_final_error_m_p50_scenarios {np.median(errors):.4f}')
         print(f'BENCH plan_noiseless_final_error_m_p95_scenarios '
               f'{np.percentile(errors, 95):.4f}')
+    if options.detection == 'monitor':
+        times, other_kind = detection_figures(rows)
+        if times:
+            print(f'BENCH scenarios_detection_s_p50 {np.median(times):.2f}')
+            print(f'BENCH scenarios_detection_s_p95 {np.percentile(times, 95):.2f}')
+        print(f'BENCH scenarios_first_isolation_other_kind {other_kind:.3f}')
     print(f'BENCH scenarios_wall_s {outcome.wall_s:.0f}')
 
 

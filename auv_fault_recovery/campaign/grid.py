@@ -52,7 +52,7 @@ CONFIG_KEYS = {'flight', 'methods', 'faults', 'thrusters', 'starts', 'goals', 'c
                'variants', 'seeds', 'scenario', 'description'}
 CONDITION_KEYS = {'damping_scale', 'thrust_scale', 'current_ned', 'command_noise_std'}
 # FlightScenario fields the grid sets; `scenario:` may set any other field for every scenario
-# (e.g. duration_s, detection_latency_s, command_noise_std, the flight's search_generations).
+# (e.g. duration_s, detection_latency_s or detection, command_noise_std, search_generations).
 GRID_SCENARIO_KEYS = {'fault_type', 'fault_thruster', 'fault_value', 'start', 'goal', 'seed',
                       'damping_scale', 'thrust_scale', 'current_ned'}
 DEFAULT_FLIGHT = 'auv_fault_recovery.core.closed_loop:fly_method'

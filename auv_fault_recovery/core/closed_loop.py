@@ -26,8 +26,15 @@ One flight, on the core model, as the three nodes run it (mock_vehicle_node's lo
     'rest' breaks the thruster at once, 'cruising' after CRUISE_S of nominal control toward
     the goal (the demo's moment: moving at the goal, short of it);
   - the fault is known to the recovery `detection_latency_s` later (the fault monitor's
-    measured p95 is 0.25 s, bench_fdi.py); until then the nominal controller flies on, blind
-    to it;
+    measured p95 is 0.25 s, bench_fdi.py, for a dead thruster commanded at >= 0.2); until then
+    the nominal controller flies on, blind to it. With detection 'monitor' the recovery is
+    told instead what the fault monitor's detector (core/fault_detection.py, its defaults)
+    isolates from the thruster_state the mock vehicle publishes: the noisy command after
+    saturation and each rotor's true thrust with 1 N of noise (mock_vehicle_node's
+    thrust_noise_std), at the control rate. Then a fault the commands do not reveal (a rotor
+    stuck near what it is asked for) is found late, or first as another kind, and a
+    thrust mismatch may be isolated as a partial fault, as in the demo; the flight runs
+    `lead + horizon_s` from the first isolation;
   - then the method flies: the RecoveryExecutive (core/executive.py, the node's logic) with
     the method's parameters, ticked at control_rate_hz with every odometry sample as an event;
     its plan requests run in line, and their results take over at the start time the
@@ -56,16 +63,18 @@ from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core.compiled_step import CompiledStep
 from auv_fault_recovery.core.executive import ExecutiveSettings, RecoveryExecutive, \
     run_request
-from auv_fault_recovery.core.faults import FaultState
+from auv_fault_recovery.core.fault_detection import FaultDetector
+from auv_fault_recovery.core.faults import describe_faults, FaultState
 from auv_fault_recovery.core.nominal_control import NominalController
 from auv_fault_recovery.core.recovery_parameters import with_overrides
-from auv_fault_recovery.core.rollout import horizontal_rank, initial_state
+from auv_fault_recovery.core.rollout import horizontal_rank, initial_state, thruster_forces
 from auv_fault_recovery.core.uncertainty import perturbed_vehicle
 from auv_fault_recovery.core.vehicle import load_default_vehicle, VehicleConfig
 import numpy as np
 
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
 STARTS = ('rest', 'cruising')
+DETECTIONS = ('latency', 'monitor')
 METHODS = ('none', 'pinv', 'reallocation', 'tracking', 'top1', 'paper', 'recovery', 'mpc',
            'first_plan')
 START_POSITION = (0.0, 0.0, 5.0)
@@ -76,6 +85,8 @@ POSITION_NOISE_M = 0.01
 ORIENTATION_NOISE_RAD = 0.002
 LINEAR_VELOCITY_NOISE = 0.005
 ANGULAR_VELOCITY_NOISE = 0.002
+THRUST_NOISE_N = 1.0       # thrust_noise_std: the feedback the fault monitor reads
+MONITOR_WARM_S = 1.0       # the monitor's watch before t = 0: > its settle_time_s, 0.6 s
 NO_REPLANS = {'replan_period_s': 0.0, 'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0}
 METHOD_PARAMETERS = {
     'reallocation': {'strategy': 'reallocation', **NO_REPLANS},
@@ -102,6 +113,7 @@ class FlightScenario:
     current_ned: tuple = (0.0, 0.0, 0.0)
     command_noise_std: float = 0.02
     detection_latency_s: float = 0.25
+    detection: str = 'latency'  # 'latency' | 'monitor' (module docstring)
     duration_s: float = 60.0   # flight after the recovery takes over, beyond its lead
     seed: int = 0
     search_generations: int = 250
@@ -115,6 +127,8 @@ class FlightScenario:
                              f'{self.fault_type!r}')
         if self.start not in STARTS:
             raise ValueError(f'start must be one of {STARTS}, got {self.start!r}')
+        if self.detection not in DETECTIONS:
+            raise ValueError(f'detection must be one of {DETECTIONS}, got {self.detection!r}')
         if int(self.fault_thruster) != self.fault_thruster or self.fault_thruster < 0:
             raise ValueError(f'fault_thruster must be an index >= 0, got '
                              f'{self.fault_thruster!r}')
@@ -181,6 +195,10 @@ class FlightResult:
     compute_s: float           # wall time of the plan computations
     error: str = ''
     first_plan_error_m: float = math.nan   # the first plan's predicted (noiseless) end error
+    # From the fault to the first fault set the recovery was told (< 0: a false alarm before
+    # it; NaN: never told), and that set, e.g. 'sway partial (efficiency 0.47)'.
+    detection_s: float = math.nan
+    first_isolation: str = ''
     # (setup, theta, predicted final error) of each first plan, when asked (record_plans).
     plans: tuple = ()
 
@@ -190,7 +208,8 @@ class FlightResult:
                 'time_to_near_s': self.time_to_near_s, 'reached': self.reached,
                 'feasible': self.feasible, 'replans': self.replans,
                 'strategy': self.strategy, 'compute_s': self.compute_s, 'error': self.error,
-                'first_plan_error_m': self.first_plan_error_m}
+                'first_plan_error_m': self.first_plan_error_m,
+                'detection_s': self.detection_s, 'first_isolation': self.first_isolation}
 
 
 def measured_state(state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -251,7 +270,6 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
     known_s = fault_s + scenario.detection_latency_s
 
     executive = None
-    pilot = None
     if method in METHOD_PARAMETERS:
         settings = ExecutiveSettings.from_values(
             {**values, 'max_generations': min(values['max_generations'],
@@ -260,44 +278,62 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
             settings.planner.search, deadline_s=math.inf))
         settings = replace(settings, planner=planner)
         executive = RecoveryExecutive(model, settings, library_size=0)
-    elif method == 'pinv':
-        pilot = NominalController.for_faults(model, faults)
     lead = (values['deadline_s'] + values['start_margin_s'])
-    end_s = known_s + lead + values['horizon_s']
-    if executive is None:
-        end_s = known_s + lead + scenario.duration_s
+    flown_s = lead + (values['horizon_s'] if executive is not None else scenario.duration_s)
+    end_s = known_s + flown_s
 
     times, states = [0.0], [state]
     compute_s = 0.0
     first_plan_error = math.nan
     plans: list = []
     time_to_near = math.inf
-    steps = int(round(end_s / dt))
-    informed = False
     second_s = fault_s + scenario.second_fault[3] if scenario.second_fault else math.inf
     second_faults = scenario.true_faults(n, second=True)
-    known_faults = faults
-    for k in range(steps):
+    # What the recovery has been told: by the latency model, or by the fault monitor.
+    detector = FaultDetector(model) if scenario.detection == 'monitor' else None
+    thrust_rng = np.random.default_rng([scenario.seed, 2])
+    if detector is not None:
+        # The monitor has watched the vehicle at rest before the goal came, past its settling
+        # time (a vehicle is powered up long before a mission leg), so a fault at t = 0 is
+        # not hidden by the detector's own start.
+        for j in range(-int(round(MONITOR_WARM_S / dt)), 1):
+            sent = np.clip(thrust_rng.normal(0.0, scenario.command_noise_std, n),
+                           model.command_min, model.command_max)
+            detector.update(j * dt, sent, thrust_rng.normal(0.0, THRUST_NOISE_N, n))
+    told = FaultState.healthy(n)
+    told_s, first_isolation = math.nan, ''
+    pilot = None
+    k = 0
+    while k < int(round(end_s / dt)):
         t = k * dt
+        k += 1
         odometry = measured_state(state, sensor_rng)
-        if t >= second_s + scenario.detection_latency_s - 1e-9 and \
-                known_faults != second_faults:
-            known_faults = second_faults
-            if executive is not None:
-                executive.on_faults(t, known_faults)
-            elif pilot is not None:
-                pilot = NominalController.for_faults(model, known_faults)
-        if t < known_s - 1e-9 or method == 'none':
+        if detector is not None:
+            telling = detector.faults
+        elif t >= second_s + scenario.detection_latency_s - 1e-9:
+            telling = second_faults
+        else:
+            telling = faults if t >= known_s - 1e-9 else told
+        update = telling != told
+        if update:
+            if math.isnan(told_s):
+                told_s, first_isolation = t, describe_faults(telling, model.thruster_names)
+                end_s = max(end_s, t + flown_s)
+            told = telling
+            if method == 'pinv':
+                pilot = NominalController.for_faults(model, told)
+        if math.isnan(told_s) or method == 'none':
             command = nominal.command(odometry, goal)
         elif pilot is not None:
             command = pilot.command(odometry, goal)
         else:
-            if not informed:
+            if update and told_s == t:
                 executive.on_goal(t, goal)
                 executive.on_odometry(t, odometry)
-                executive.on_faults(t, faults)
-                informed = True
+                executive.on_faults(t, told)
             else:
+                if update:
+                    executive.on_faults(t, told)
                 executive.on_odometry(t, odometry)
             tick = executive.tick(t)
             for request in executive.take_requests():
@@ -318,6 +354,11 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
         if true_faults != stepped_faults:
             stepped_faults, truth_step = true_faults, CompiledStep(truth, true_faults)
         state = truth_step.step(state, noisy, dt, current)
+        if detector is not None:
+            # thruster_state as the mock vehicle publishes it (mock_vehicle_node._step).
+            sent = np.clip(noisy, model.command_min, model.command_max)
+            thrust = thruster_forces(truth, true_faults, state[dynamics.STATE_ROTOR_OFFSET:])
+            detector.update(t + dt, sent, thrust + thrust_rng.normal(0.0, THRUST_NOISE_N, n))
         times.append(t + dt)
         states.append(state)
         if t + dt >= fault_s and math.isinf(time_to_near) and \
@@ -335,5 +376,6 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                           time_to_near_s=time_to_near, reached=final_error <= NEAR_M,
                           feasible=feasible, replans=replans, strategy=strategy,
                           compute_s=compute_s, error=error,
-                          first_plan_error_m=first_plan_error, plans=tuple(plans))
+                          first_plan_error_m=first_plan_error, plans=tuple(plans),
+                          detection_s=told_s - fault_s, first_isolation=first_isolation)
     return result, np.array(times), np.array(states)

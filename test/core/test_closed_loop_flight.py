@@ -15,10 +15,12 @@
 """Simulated flights through the executive (core/closed_loop.py)."""
 
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 import math
 import multiprocessing
 
-from auv_fault_recovery.core.closed_loop import FlightScenario, fly_method, fly_trajectory
+from auv_fault_recovery.core.closed_loop import CRUISE_S, FlightScenario, fly_method, \
+    fly_trajectory, method_values
 import numpy as np
 import pytest
 
@@ -92,9 +94,49 @@ def test_a_second_failure_reaches_the_recovery() -> None:
     assert result.error.startswith('infeasible')
 
 
+def _flown_after_isolation_s(method: str, duration_s: float) -> float:
+    values = method_values(method)
+    return values['deadline_s'] + values['start_margin_s'] + duration_s
+
+
+def test_the_latency_model_tells_the_true_fault_at_its_latency() -> None:
+    scenario = FlightScenario('stuck', 4, fault_value=0.3, start='cruising', goal=(0.0, 3.0),
+                              detection_latency_s=0.4, duration_s=5.0)
+    result, times, _ = fly_trajectory(scenario, 'pinv')
+    assert result.detection_s == pytest.approx(0.4)
+    assert result.first_isolation == 'sway stuck at 0.30'
+    assert times[-1] == pytest.approx(CRUISE_S + 0.4 + _flown_after_isolation_s('pinv', 5.0))
+
+
+def test_the_monitor_isolates_a_dead_thruster_within_the_fdi_target() -> None:
+    # From rest, the goal 3 m ahead: both surge thrusters are driven hard at once, so the
+    # detector sees surge_port's residual within bench_fdi's target (0.5 s), and names it.
+    scenario = FlightScenario('dead', 0, start='rest', goal=(3.0, 0.0), detection='monitor',
+                              duration_s=10.0)
+    result = fly_method(scenario, 'pinv')
+    assert 0.0 < result.detection_s <= 0.5
+    assert result.first_isolation == 'surge_port dead'
+    latency = fly_method(replace(scenario, detection='latency'), 'pinv')
+    assert latency.detection_s == pytest.approx(0.25)
+
+
+def test_the_monitor_does_not_see_a_stuck_rotor_asked_for_what_it_gives() -> None:
+    # Cruising toward a goal abeam, the nominal controller asks the sway thruster for about
+    # 0.3, what it is stuck at: command and thrust agree, so the fault is told seconds late,
+    # and the flight still runs its full length after it.
+    scenario = FlightScenario('stuck', 4, fault_value=0.3, start='cruising', goal=(0.0, 3.0),
+                              detection='monitor', duration_s=10.0)
+    result, times, _ = fly_trajectory(scenario, 'pinv')
+    assert result.detection_s > 2.0
+    assert result.first_isolation.startswith('sway ')
+    assert times[-1] == pytest.approx(CRUISE_S + result.detection_s +
+                                      _flown_after_isolation_s('pinv', 10.0), abs=0.06)
+
+
 @pytest.mark.parametrize('changes', [{'fault_type': 'broken'}, {'start': 'flying'},
                                      {'goal': (1.0,)}, {'damping_scale': 0.0},
-                                     {'command_noise_std': -1.0}, {'second_fault': (4, 'dead')}])
+                                     {'command_noise_std': -1.0}, {'second_fault': (4, 'dead')},
+                                     {'detection': 'oracle'}])
 def test_bad_scenarios_are_rejected(changes) -> None:
     with pytest.raises(ValueError):
         FlightScenario(**{'fault_type': 'dead', 'fault_thruster': 0, **changes})
