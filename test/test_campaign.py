@@ -25,7 +25,7 @@ from auv_fault_recovery.campaign import plan_library_file as plf
 from auv_fault_recovery.campaign.grid import bundled_config_path, campaign_config_from_dict, \
     expand, load_campaign_config
 from auv_fault_recovery.campaign.progress import Progress
-from auv_fault_recovery.campaign.report import replay_command, worst_class_margin, \
+from auv_fault_recovery.campaign.report import replay_command, worst_class_margin, worst_rows, \
     write_report
 from auv_fault_recovery.campaign.results import comparable_rows, read_rows, ResultsTable, \
     TABLE_NAME
@@ -315,6 +315,14 @@ def test_campaign_writes_report_and_plans(tmp_path, threaded_client) -> None:
         assert (tmp_path / name).stat().st_size > 0
     text = report.read_text()
     assert 'make demo ARGS=' in text and '| recovery |' in text
+    # What the flight says it was told of the fault goes in the worst scenarios' rows.
+    rows = [dict(row) for row in outcome.rows]
+    worst = worst_rows(rows, 'recovery', count=1)[0]
+    worst['extra'] = json.dumps({'first_isolation': 'sway partial (efficiency 0.47)',
+                                 'detection_s': 7.55})
+    text = write_report(rows, tmp_path / 'told').read_text()
+    assert f'| {worst["scenario_id"]} |' in text
+    assert '| sway partial (efficiency 0.47), 7.55 s |' in text
     summary = json.loads((tmp_path / 'summary.json').read_text())
     assert summary['scenarios'] == len(specs)
     assert summary['methods']['recovery']['count'] == len(specs) // len(METHODS)

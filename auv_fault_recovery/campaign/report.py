@@ -34,7 +34,7 @@ import math
 from pathlib import Path
 import shlex
 
-from auv_fault_recovery.campaign.results import as_bool, as_float
+from auv_fault_recovery.campaign.results import as_bool, as_float, extra_fields
 import numpy as np
 
 REACH_RADIUS_M = 0.2          # success radius of the demo and the benches [shared/REFERENCE.md]
@@ -129,6 +129,15 @@ def replay_command(row: dict) -> str:
     for name, value in sorted(json.loads(row['overrides'] or '{}').items()):
         args += ['--recovery-param', f'{name}={value}']
     return f'make demo ARGS={shlex.quote(" ".join(str(a) for a in args))}'
+
+
+def first_told(row: dict) -> str:
+    """Return the fault set the recovery was first told, and when: 'sway dead, 0.40 s'."""
+    extra = extra_fields(row)
+    told, after = extra.get('first_isolation') or '', extra.get('detection_s')
+    if not told or after is None or not math.isfinite(float(after)):
+        return ''
+    return f'{told}, {float(after):.2f} s'
 
 
 def worst_rows(rows, method: str | None = None, count: int = WORST_COUNT) -> list:
@@ -264,12 +273,13 @@ def write_report(rows, output: str | Path, title: str = 'recovery campaign',
               '![compute time](compute_time.png)', '']
     focus = 'recovery' if 'recovery' in methods else None
     lines += [f'## Worst scenarios{f" of {focus}" if focus else ""}', '',
-              '| scenario | final error (m) | reached | replans | strategy | error | replay |',
-              '|---|---|---|---|---|---|---|']
+              '| scenario | final error (m) | reached | replans | strategy | first told | '
+              'error | replay |',
+              '|---|---|---|---|---|---|---|---|']
     for row in worst_rows(rows, focus):
         error = _number(as_float(row['final_error_m']))
         lines.append(f'| {row["scenario_id"]} | {error} | {row["reached"]} | '
-                     f'{row["replans"]} | {row["strategy"]} | '
+                     f'{row["replans"]} | {row["strategy"]} | {first_told(row)} | '
                      f'{row["error"] or row["exception"]} | `{replay_command(row)}` |')
     path = output / 'report.md'
     path.write_text('\n'.join(lines) + '\n')
