@@ -137,6 +137,7 @@ def main() -> None:
         config = replace(config, common=tuple(sorted(common.items())))
     methods = runner.flight_methods(config.flight, config.methods)
     specs = expand(config, methods, names)[:options.limit]
+    runner.check_scenarios(specs, config.flight)
     if not options.resume:
         (output / TABLE_NAME).unlink(missing_ok=True)
         (output / runner.PLANS_NAME).unlink(missing_ok=True)

@@ -29,8 +29,8 @@ from auv_fault_recovery.campaign.report import replay_command, worst_class_margi
     write_report
 from auv_fault_recovery.campaign.results import comparable_rows, read_rows, ResultsTable, \
     TABLE_NAME
-from auv_fault_recovery.campaign.runner import CampaignOutcome, flight_methods, run_campaign, \
-    run_task
+from auv_fault_recovery.campaign.runner import CampaignOutcome, check_scenarios, \
+    flight_methods, run_campaign, run_task
 from auv_fault_recovery.campaign.standin import METHODS
 from auv_fault_recovery.core.faults import FaultState
 from auv_fault_recovery.core.receding_horizon import PlanLibrary
@@ -117,6 +117,20 @@ def test_a_bad_campaign_file_names_itself(tmp_path) -> None:
     path.write_text('faults: [\n')
     with pytest.raises(ValueError, match='broken.yaml'):
         load_campaign_config(path, NAMES)
+
+
+def test_a_string_field_of_the_flight_is_passed_and_checked_before_flying() -> None:
+    flight = 'auv_fault_recovery.core.closed_loop:fly_method'
+    monitored = specs_of(small_campaign(flight=flight, methods=['reallocation'],
+                                        scenario={'detection': 'monitor'}))
+    assert {s.scenario_kwargs()['detection'] for s in monitored} == {'monitor'}
+    check_scenarios(monitored, flight)
+    misspelt = specs_of(small_campaign(flight=flight, methods=['reallocation'],
+                                       scenario={'detection': 'monitr'}))
+    with pytest.raises(ValueError, match=f'scenario {misspelt[0].scenario_id}: detection'):
+        check_scenarios(misspelt, flight)
+    with pytest.raises(ValueError, match='scenario: duration_s must be a number'):
+        specs_of(small_campaign(scenario={'duration_s': [60.0]}))
 
 
 def test_task_that_raises_becomes_an_error_row() -> None:

@@ -82,10 +82,11 @@ def main(argv: list | None = None) -> int:
         if args.export_plans is not None and not runner.flight_records_plans(config.flight):
             raise ValueError(f'flight {config.flight} takes no record_plans: it cannot '
                              f'export its plans (--export-plans)')
+        specs = expand(config, methods, names)
+        runner.check_scenarios(specs, config.flight)
     except ValueError as error:
         print(f'recovery_campaign: {error}', file=sys.stderr)
         return 2
-    specs = expand(config, methods, names)
     total = len(specs)
     if args.limit is not None:
         specs = specs[:args.limit]

@@ -30,6 +30,7 @@ condition x variant (recovery-parameter overrides) x seed x method, in that nest
   variants: {default: {}, alpha_0.25: {alpha: 0.25}}    recovery-node parameter overrides
   seeds: 3 | [0, 4, 7]               a count (0 .. n - 1) or a list
   scenario: {duration_s: 60.0, ...}  further FlightScenario fields common to every scenario
+                                     (numbers, or strings: detection: monitor)
 
 A scenario's id is readable and ends in a hash of everything that defines it (flight, method,
 every FlightScenario field, the overrides), so a resumed campaign never mixes in rows flown
@@ -293,7 +294,8 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple) -> CampaignConfi
         raise ValueError(f'campaign: scenario sets FlightScenario fields other than the '
                          f"grid's {sorted(GRID_SCENARIO_KEYS)}, got {common!r}")
     for key, value in common.items():
-        _number(value, f'campaign: scenario: {key}')
+        if not isinstance(value, str):      # a string field (detection) is the flight's to check
+            _number(value, f'campaign: scenario: {key}')
     return CampaignConfig(
         flight=str(data.get('flight', DEFAULT_FLIGHT)), faults=tuple(faults),
         thrusters=thrusters, starts=starts, goals=tuple(goals), conditions=tuple(conditions),

@@ -91,6 +91,25 @@ def flight_methods(path: str, wanted: tuple | None) -> tuple:
     return tuple(wanted)
 
 
+def check_scenarios(specs, flight_path: str) -> None:
+    """
+    Build every distinct FlightScenario of `specs` here, before any is flown.
+
+    A definition the flight refuses (a misspelt `detection`, a goal of one number) raises
+    ValueError naming the scenario, instead of an error row for each of its flights.
+    """
+    module, _ = import_flight(flight_path)
+    seen = set()
+    for spec in specs:
+        if spec.scenario in seen:
+            continue
+        seen.add(spec.scenario)
+        try:
+            module.FlightScenario(**spec.scenario_kwargs())
+        except (TypeError, ValueError) as error:
+            raise ValueError(f'scenario {spec.scenario_id}: {error}') from None
+
+
 def flight_records_plans(path: str) -> bool:
     """Return whether the flight function takes record_plans (the plan export hook)."""
     _, function = import_flight(path)
