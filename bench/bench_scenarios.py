@@ -61,6 +61,7 @@ from auv_fault_recovery.campaign.grid import bundled_config_path, expand, load_c
 from auv_fault_recovery.campaign.report import flown, method_summary, REACH_RADIUS_M, \
     worst_class_margin, write_report
 from auv_fault_recovery.campaign.results import extra_fields, TABLE_NAME
+from auv_fault_recovery.core.closed_loop import DETECTIONS
 from auv_fault_recovery.core.vehicle import load_default_vehicle
 import numpy as np
 
@@ -91,21 +92,11 @@ def selected_policy_errors(rows) -> list:
     return first_plan_errors(rows, lambda row: row['method'] == 'paper')
 
 
-def first_isolation_kind(row: dict) -> str:
-    """Return the kind the recovery was first told the faulty thruster has ('' if not told)."""
-    told = extra_fields(row).get('first_isolation') or ''
-    for part in told.split(', '):
-        name, _, rest = part.partition(' ')
-        if name == row['thruster_name']:
-            return rest.split(' ')[0]
-    return ''
-
-
 def detection_figures(rows) -> tuple:
     """Return (detection times s, share first isolated as another kind) of recovery flights."""
     told = [row for row in flown(rows) if row['method'] == 'recovery']
     times = [float(extra_fields(row).get('detection_s', math.nan)) for row in told]
-    other = [first_isolation_kind(row) != row['fault_type'] for row in told]
+    other = [extra_fields(row).get('first_isolation_kind') != row['fault_type'] for row in told]
     share = sum(other) / len(other) if other else math.nan
     return [t for t in times if math.isfinite(t)], share
 
@@ -121,7 +112,7 @@ def main() -> None:
     parser.add_argument('--output', type=Path, default=None,
                         help='default results/bench_scenarios[-full]')
     parser.add_argument('--resume', action='store_true', help='keep the rows already there')
-    parser.add_argument('--detection', choices=('latency', 'monitor'), default=None,
+    parser.add_argument('--detection', choices=DETECTIONS, default=None,
                         help='how the recovery learns of the fault (FlightScenario.detection); '
                         'default: the campaign YAML setting (latency)')
     options = parser.parse_args()

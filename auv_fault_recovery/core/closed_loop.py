@@ -196,9 +196,11 @@ class FlightResult:
     error: str = ''
     first_plan_error_m: float = math.nan   # the first plan's predicted (noiseless) end error
     # From the fault to the first fault set the recovery was told (< 0: a false alarm before
-    # it; NaN: never told), and that set, e.g. 'sway partial (efficiency 0.47)'.
+    # it; NaN: never told), that set, e.g. 'sway partial (efficiency 0.47)', and the kind it
+    # gave the faulty thruster ('healthy' if it named others only; '' never told).
     detection_s: float = math.nan
     first_isolation: str = ''
+    first_isolation_kind: str = ''
     # (setup, theta, predicted final error) of each first plan, when asked (record_plans).
     plans: tuple = ()
 
@@ -209,7 +211,8 @@ class FlightResult:
                 'feasible': self.feasible, 'replans': self.replans,
                 'strategy': self.strategy, 'compute_s': self.compute_s, 'error': self.error,
                 'first_plan_error_m': self.first_plan_error_m,
-                'detection_s': self.detection_s, 'first_isolation': self.first_isolation}
+                'detection_s': self.detection_s, 'first_isolation': self.first_isolation,
+                'first_isolation_kind': self.first_isolation_kind}
 
 
 def measured_state(state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -301,7 +304,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                            model.command_min, model.command_max)
             detector.update(j * dt, sent, thrust_rng.normal(0.0, THRUST_NOISE_N, n))
     told = FaultState.healthy(n)
-    told_s, first_isolation = math.nan, ''
+    told_s, first_isolation, first_kind = math.nan, '', ''
     pilot = None
     k = 0
     while k < int(round(end_s / dt)):
@@ -318,6 +321,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
         if update:
             if math.isnan(told_s):
                 told_s, first_isolation = t, describe_faults(telling, model.thruster_names)
+                first_kind = telling.kind(scenario.fault_thruster)
                 end_s = max(end_s, t + flown_s)
             told = telling
             if method == 'pinv':
@@ -377,5 +381,6 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                           feasible=feasible, replans=replans, strategy=strategy,
                           compute_s=compute_s, error=error,
                           first_plan_error_m=first_plan_error, plans=tuple(plans),
-                          detection_s=told_s - fault_s, first_isolation=first_isolation)
+                          detection_s=told_s - fault_s, first_isolation=first_isolation,
+                          first_isolation_kind=first_kind)
     return result, np.array(times), np.array(states)

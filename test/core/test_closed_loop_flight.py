@@ -105,6 +105,7 @@ def test_the_latency_model_tells_the_true_fault_at_its_latency() -> None:
     result, times, _ = fly_trajectory(scenario, 'pinv')
     assert result.detection_s == pytest.approx(0.4)
     assert result.first_isolation == 'sway stuck at 0.30'
+    assert result.first_isolation_kind == 'stuck'
     assert times[-1] == pytest.approx(CRUISE_S + 0.4 + _flown_after_isolation_s('pinv', 5.0))
 
 
@@ -115,7 +116,7 @@ def test_the_monitor_isolates_a_dead_thruster_within_the_fdi_target() -> None:
                               duration_s=10.0)
     result = fly_method(scenario, 'pinv')
     assert 0.0 < result.detection_s <= 0.5
-    assert result.first_isolation == 'surge_port dead'
+    assert result.first_isolation == 'surge_port dead' and result.first_isolation_kind == 'dead'
     latency = fly_method(replace(scenario, detection='latency'), 'pinv')
     assert latency.detection_s == pytest.approx(0.25)
 
