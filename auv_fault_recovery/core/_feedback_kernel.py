@@ -23,13 +23,15 @@ the readable version and the oracle (feedback_reference_rollout): tests hold the
 Per-run state: the held heading of the re-allocation law (held, held_c, held_s rows).
 """
 
+from collections import OrderedDict
 import math
+import threading
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core import feedback
 from auv_fault_recovery.core._kernel import model_constants, perturbation_rows
 from auv_fault_recovery.core._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
-from auv_fault_recovery.core._kernel_passes import PASSES_DIGEST, record_state
+from auv_fault_recovery.core._kernel_passes import noise_pass, PASSES_DIGEST, record_state
 from auv_fault_recovery.core._kernel_passes import rigid_body_pass, thruster_pass
 from auv_fault_recovery.core.rollout import horizontal_velocity, RolloutResult, RolloutSetup
 import numba
@@ -63,58 +65,68 @@ def _heading_error(ref_c, ref_s, c, s):
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+def _body_force(kp, kv, vmax, planar, ex, ey, c, sn, w0, x0, y0, z0, u_s, v_s):
+    """
+    Return the velocity loop's body force (fx, fy) of one run, and its restoring yaw moment.
+
+    The re-allocation law's shared part: world velocity setpoint kp e capped at vmax, in body
+    axes, then M k_v (nu_d - nu) + D(nu_d) nu_d + g(eta) - w_s on X and Y.
+    """
+    m_x, m_y, m_n, lin_x, lin_y, lin_n, quad_x, quad_y, quad_n, ws_x, ws_y, ws_n, \
+        net_weight, arm_x, arm_y, d0, d1, m_d = planar
+    distance = math.sqrt(ex * ex + ey * ey)
+    k0 = 2.0 * (x0 * z0 - y0 * w0)
+    k1 = 2.0 * (y0 * z0 + x0 * w0)
+    g_x = -net_weight * k0
+    g_y = -net_weight * k1
+    g_n = -(arm_x * k1 - arm_y * k0)
+    speed = kp * distance
+    scale = vmax / speed if speed > vmax else 1.0
+    vx = kp * ex * scale
+    vy = kp * ey * scale
+    u_d = c * vx + sn * vy
+    v_d = -sn * vx + c * vy
+    fx = m_x * kv * (u_d - u_s) + (lin_x + quad_x * abs(u_d)) * u_d + g_x - ws_x
+    fy = m_y * kv * (v_d - v_s) + (lin_y + quad_y * abs(v_d)) * v_d + g_y - ws_y
+    return fx, fy, g_n
+
+
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
 def _go_to_point_demands(mode, heading_controllable, gains, planar, goal_x, goal_y,
                          px, py, qw, qx, qy, qz, u, v, r, hc, hs, held, held_c, held_s,
                          dem_a, dem_n):
     """
     Write the re-allocation law's demands of S runs: dem_a, dem_n (S,).
 
-    MODE_FULL: dem_a is unused, the planar force goes to the rows of planar_out (below).
+    MODE_FULL: the body force (X, Y) in dem_a, dem_n (the yaw demand is _full_heading_demand's);
+    MODE_STEERED: the push along d in dem_a, the yaw moment in dem_n.
+    One loop per mode, the mode tested outside it: with the test inside, the loop stayed scalar
+    (6.6 ns per run-step for MODE_FULL against 2.8 ns, measured 18 December 2026).
     """
     kp0, kv0, vmax, k_psi, k_r, r_max, los, stop, steer_scale, steer_gain, steer_rate, \
         align = gains
     m_x, m_y, m_n, lin_x, lin_y, lin_n, quad_x, quad_y, quad_n, ws_x, ws_y, ws_n, \
         net_weight, arm_x, arm_y, d0, d1, m_d = planar
     if mode == feedback.MODE_FULL:
-        kp = kp0
-        kv = kv0
-    else:
-        kp = kp0 * steer_scale
-        kv = kv0 * steer_scale
-    for s in range(px.shape[0]):
-        c = hc[s]
-        sn = hs[s]
-        ex = goal_x[s] - px[s]
-        ey = goal_y[s] - py[s]
-        distance = math.sqrt(ex * ex + ey * ey)
-        w0 = qw[s]
-        x0 = qx[s]
-        y0 = qy[s]
-        z0 = qz[s]
-        k0 = 2.0 * (x0 * z0 - y0 * w0)
-        k1 = 2.0 * (y0 * z0 + x0 * w0)
-        g_x = -net_weight * k0
-        g_y = -net_weight * k1
-        g_n = -(arm_x * k1 - arm_y * k0)
-        speed = kp * distance
-        scale = vmax / speed if speed > vmax else 1.0
-        vx = kp * ex * scale
-        vy = kp * ey * scale
-        u_d = c * vx + sn * vy
-        v_d = -sn * vx + c * vy
-        fx = m_x * kv * (u_d - u[s]) + (lin_x + quad_x * abs(u_d)) * u_d + g_x - ws_x
-        fy = m_y * kv * (v_d - v[s]) + (lin_y + quad_y * abs(v_d)) * v_d + g_y - ws_y
-        r_d = 0.0
-        if mode == feedback.MODE_FULL:
+        for s in range(px.shape[0]):
+            fx, fy, g_n = _body_force(kp0, kv0, vmax, planar, goal_x[s] - px[s],
+                                      goal_y[s] - py[s], hc[s], hs[s], qw[s], qx[s], qy[s],
+                                      qz[s], u[s], v[s])
             dem_a[s] = fx
             dem_n[s] = fy
-            continue
+        return
+    kp = kp0 * steer_scale
+    kv = kv0 * steer_scale
+    dead_band = m_d * kv * kp * stop
+    for s in range(px.shape[0]):
+        fx, fy, g_n = _body_force(kp, kv, vmax, planar, goal_x[s] - px[s], goal_y[s] - py[s],
+                                  hc[s], hs[s], qw[s], qx[s], qy[s], qz[s], u[s], v[s])
         along = d0 * fx + d1 * fy
         across = d0 * fy - d1 * fx
         force = math.sqrt(along * along + across * across)
+        r_d = 0.0
         go = 0.0
         if force > 0.0:
-            dead_band = m_d * kv * kp * stop
             excess = max(abs(across) - dead_band, 0.0) / force
             sign = 1.0 if along >= 0.0 else -1.0
             r_d = min(max(steer_gain * sign * math.copysign(excess, across), -steer_rate),
@@ -162,35 +174,53 @@ def _full_heading_demand(gains, planar, goal_x, goal_y, px, py, qw, qx, qy, qz, 
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
-def _tracking_demands(mode, gains, planar, ref, px, py, qw, qx, qy, qz, u, v, w, r, hc, hs,
-                      dem_x, dem_y, dem_n):
-    """Write the tracking law's corrections of S runs (ref: (REFERENCE_ROWS, S) at step k)."""
+def _tracking_error(gains, planar, ref, s, px, py, qw, qx, qy, qz, u, v, w, r, hc, hs):
+    """Return run s's body acceleration demand (a_u, a_v) and yaw moment of the tracking law."""
     kp, kv, vmax, k_psi, k_r, r_max, los, stop, steer_scale, steer_gain, steer_rate, \
         align = gains
+    m_n = planar[2]
+    c = hc[s]
+    sn = hs[s]
+    w0 = qw[s]
+    x0 = qx[s]
+    y0 = qy[s]
+    z0 = qz[s]
+    north = ((1.0 - 2.0 * (y0 * y0 + z0 * z0)) * u[s] + 2.0 * (x0 * y0 - z0 * w0) * v[s]
+             + 2.0 * (x0 * z0 + y0 * w0) * w[s])
+    east = (2.0 * (x0 * y0 + z0 * w0) * u[s] + (1.0 - 2.0 * (x0 * x0 + z0 * z0)) * v[s]
+            + 2.0 * (y0 * z0 - x0 * w0) * w[s])
+    ax = kv * (kp * (ref[REF_X, s] - px[s]) + ref[REF_VN, s] - north)
+    ay = kv * (kp * (ref[REF_Y, s] - py[s]) + ref[REF_VE, s] - east)
+    a_u = c * ax + sn * ay
+    a_v = -sn * ax + c * ay
+    moment = m_n * k_r * (k_psi * _heading_error(ref[REF_HC, s], ref[REF_HS, s], c, sn)
+                          + ref[REF_R, s] - r[s])
+    return a_u, a_v, moment
+
+
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
+def _tracking_demands(mode, gains, planar, ref, px, py, qw, qx, qy, qz, u, v, w, r, hc, hs,
+                      dem_x, dem_y, dem_n):
+    """
+    Write the tracking law's corrections of S runs (ref: (REFERENCE_ROWS, S) at step k).
+
+    One loop per mode, as _go_to_point_demands (the mode tested outside the loop).
+    """
     m_x, m_y, m_n, lin_x, lin_y, lin_n, quad_x, quad_y, quad_n, ws_x, ws_y, ws_n, \
         net_weight, arm_x, arm_y, d0, d1, m_d = planar
-    for s in range(px.shape[0]):
-        c = hc[s]
-        sn = hs[s]
-        w0 = qw[s]
-        x0 = qx[s]
-        y0 = qy[s]
-        z0 = qz[s]
-        north = ((1.0 - 2.0 * (y0 * y0 + z0 * z0)) * u[s] + 2.0 * (x0 * y0 - z0 * w0) * v[s]
-                 + 2.0 * (x0 * z0 + y0 * w0) * w[s])
-        east = (2.0 * (x0 * y0 + z0 * w0) * u[s] + (1.0 - 2.0 * (x0 * x0 + z0 * z0)) * v[s]
-                + 2.0 * (y0 * z0 - x0 * w0) * w[s])
-        ax = kv * (kp * (ref[REF_X, s] - px[s]) + ref[REF_VN, s] - north)
-        ay = kv * (kp * (ref[REF_Y, s] - py[s]) + ref[REF_VE, s] - east)
-        a_u = c * ax + sn * ay
-        a_v = -sn * ax + c * ay
-        dem_n[s] = m_n * k_r * (k_psi * _heading_error(ref[REF_HC, s], ref[REF_HS, s], c, sn)
-                                + ref[REF_R, s] - r[s])
-        if mode == feedback.MODE_FULL:
+    if mode == feedback.MODE_FULL:
+        for s in range(px.shape[0]):
+            a_u, a_v, moment = _tracking_error(gains, planar, ref, s, px, py, qw, qx, qy, qz,
+                                               u, v, w, r, hc, hs)
+            dem_n[s] = moment
             dem_x[s] = m_x * a_u
             dem_y[s] = m_y * a_v
-        else:
-            dem_x[s] = m_d * (d0 * a_u + d1 * a_v)
+        return
+    for s in range(px.shape[0]):
+        a_u, a_v, moment = _tracking_error(gains, planar, ref, s, px, py, qw, qx, qy, qz, u, v,
+                                           w, r, hc, hs)
+        dem_n[s] = moment
+        dem_x[s] = m_d * (d0 * a_u + d1 * a_v)
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
@@ -394,10 +424,9 @@ def _build_feedback(passes_digest: int):
             for i in range(6):
                 for s in range(n_runs):
                     tau[i, s] = 0.0
+            if has_noise:
+                noise_pass(noise, k, commands)
             for j in range(n_thrusters):
-                if has_noise:
-                    for s in range(n_runs):
-                        commands[j, s] += noise[k, j, s]
                 thruster_pass(commands, j, command_lo[j], command_hi[j], stuck[j],
                               stuck_value[j], thrust_gain[j], thrust_scale, lag, allocation_t,
                               rotors, thrust, tau)
@@ -425,10 +454,8 @@ def _build_feedback(passes_digest: int):
 _feedback = _build_feedback(PASSES_DIGEST)
 
 
-def _law_constants(law) -> dict:
-    """Return the kernel arguments of a law's allocation and gains (feedback._Law)."""
-    alloc = law.allocation
-    g = law.gains
+def _law_constants(alloc: 'feedback.PlanarAllocation', g: 'feedback.FeedbackGains') -> dict:
+    """Return the kernel arguments of an allocation and gains (feedback._Law's)."""
     d = alloc.direction
     return {
         'mode': int(alloc.mode),
@@ -456,10 +483,42 @@ def _law_constants(law) -> dict:
     }
 
 
-def _plan_rows(law, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:
+# The law's constants of the latest (setup, gains), by the setup's identity as
+# _kernel.model_constants: the portfolio and the benchmarks fly one setup many times, and
+# building the allocation again (an SVD and pseudo-inverses) cost 0.23 ms of Python per call,
+# 5 % of a call of 150 runs of 600 steps (measured 18 December 2026). The entry holds its setup,
+# so that an id is not reused while the entry lives; the lock: the node's threads share it.
+_LAW_CACHE_SIZE = 16
+_law_cache: OrderedDict = OrderedDict()
+_law_lock = threading.Lock()
+
+
+def law_constants(setup: RolloutSetup, gains: 'feedback.FeedbackGains') -> dict:
+    """
+    Return the kernel arguments of the law over setup's vehicle and faults with these gains.
+
+    The same for both kinds and any goal (the goal and plans are per-call inputs). Built once
+    per (setup, gains) and shared by the calls that follow: callers must not write to them.
+    """
+    key = (id(setup), gains)
+    with _law_lock:
+        entry = _law_cache.get(key)
+        if entry is not None and entry[0] is setup:
+            _law_cache.move_to_end(key)
+            return entry[1]
+    allocation = feedback.PlanarAllocation(setup.vehicle, setup.faults, gains.rcond)
+    constants = _law_constants(allocation, gains)
+    with _law_lock:
+        _law_cache[key] = (setup, constants)
+        _law_cache.move_to_end(key)
+        while len(_law_cache) > _LAW_CACHE_SIZE:
+            _law_cache.popitem(last=False)
+    return constants
+
+
+def _plan_rows(constants: dict, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:
     """Return the tracking inputs (K, REFERENCE_ROWS, P), (K, m, P) and the hold points (S,)."""
-    alloc = law.allocation
-    columns = list(alloc.columns)
+    columns = list(constants['columns'])
     if spec.kind == 'reallocation':
         return np.zeros((0, REFERENCE_ROWS, n_runs)), np.zeros((0, len(columns), n_runs)), \
             np.zeros(n_runs), np.zeros(n_runs)
@@ -474,8 +533,8 @@ def _plan_rows(law, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:
     velocity = horizontal_velocity(states)
     rows = np.stack([states[..., 0], states[..., 1], velocity[..., 0], velocity[..., 1],
                      c / norm, s / norm, states[..., 12]], axis=1)      # (P, 7, K)
-    command = np.clip(feed[..., columns], alloc.command_min, alloc.command_max)
-    thrust = alloc.max_thrust * np.abs(command) * command               # (P, K, m)
+    command = np.clip(feed[..., columns], constants['column_lo'], constants['column_hi'])
+    thrust = constants['column_thrust'] * np.abs(command) * command              # (P, K, m)
     # Plans last and contiguous, as the kernel wants them. One plan for every run (P = 1) stays
     # one: the kernel spreads each step over the runs (a copy of (K, 7, S) would be 5 MB).
     rows = rows.transpose(2, 1, 0)
@@ -494,16 +553,14 @@ def run(setup: RolloutSetup, spec: 'feedback.FeedbackSpec', n_runs: int,
         noise: np.ndarray | None, perturbation, record: bool) -> RolloutResult:
     """Run the kernel for S runs of one strategy; see feedback.batched_feedback_rollout."""
     n = setup.vehicle.thruster_count
-    # The allocation and gains are the same for both kinds: the re-allocation law's are built
+    # The allocation and gains are the same for both kinds (the re-allocation law's), built
     # without the tracking law's per-plan work.
-    law = feedback.ReallocationFeedback(setup.vehicle, setup.faults, spec.goal_xyz, spec.z_ref,
-                                        spec.gains)
-    constants = _law_constants(law)
-    reference, feed, hold_x, hold_y = _plan_rows(law, spec, n_runs)
+    constants = law_constants(setup, spec.gains)
+    reference, feed, hold_x, hold_y = _plan_rows(constants, spec, n_runs)
     if noise is None:
-        noise_t = np.zeros((1, 1, 1))
+        noise_rows = np.zeros((1, 1, 1))
     else:
-        noise_t = np.ascontiguousarray(np.asarray(noise, dtype=float).transpose(1, 2, 0))
+        noise_rows = np.ascontiguousarray(noise, dtype=float)
     size = dynamics.state_size(n)
     if record:
         states = np.empty((n_runs, setup.steps + 1, size))
@@ -529,7 +586,7 @@ def run(setup: RolloutSetup, spec: 'feedback.FeedbackSpec', n_runs: int,
               c['lag'], c['allocation_t'], c['m_rb'], c['added_mass'], c['lin'], c['quad'],
               c['net_weight'], c['moment_arm'], c['kp'], c['kd'], setup.dt, setup.steps,
               np.array(setup.target), np.array(setup.target_velocity), setup.velocity_weight,
-              setup.tolerance, noise_t, noise is not None, rows['thrust_scale'],
+              setup.tolerance, noise_rows, noise is not None, rows['thrust_scale'],
               rows['added_mass_scale'], rows['damping_scale'], rows['current_ned'], record,
               states, commands, cost, time_to_target, final)
     return RolloutResult(cost=cost, time_to_target=time_to_target, final_state=final,

@@ -29,7 +29,7 @@ import threading
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
-from auv_fault_recovery.core._kernel_passes import PASSES_DIGEST, record_state
+from auv_fault_recovery.core._kernel_passes import noise_pass, PASSES_DIGEST, record_state
 from auv_fault_recovery.core._kernel_passes import rigid_body_pass, thruster_pass
 from auv_fault_recovery.core.rollout_setup import ROLE_DEPTH_HOLD, ROLE_DRIVEN
 from auv_fault_recovery.core.rollout_setup import RolloutResult, RolloutSetup
@@ -112,9 +112,9 @@ def _build_rollout(passes_digest: int):
                 else:
                     for s in range(n_candidates):
                         commands[j, s] = 0.0
-                if has_noise:
-                    for s in range(n_candidates):
-                        commands[j, s] += noise[k, j, s]
+            if has_noise:
+                noise_pass(noise, k, commands)
+            for j in range(n_thrusters):
                 thruster_pass(commands, j, command_lo[j], command_hi[j], stuck[j],
                               stuck_value[j], thrust_gain[j], thrust_scale, lag, allocation_t,
                               rotors, thrust, tau)
@@ -281,13 +281,13 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None, recor
         raise ValueError(f'thetas must be (S, {setup.parameter_count}), got {thetas.shape}')
     n = setup.vehicle.thruster_count
     if noise is None:
-        noise_t = np.zeros((1, 1, 1))
+        noise_rows = np.zeros((1, 1, 1))
     else:
         noise = np.asarray(noise, dtype=float)
         if noise.shape != (candidates, setup.steps, n):
             raise ValueError(f'noise must be ({candidates}, {setup.steps}, {n}), got '
                              f'{noise.shape}')
-        noise_t = np.ascontiguousarray(noise.transpose(1, 2, 0))
+        noise_rows = np.ascontiguousarray(noise)
     size = dynamics.state_size(n)
     if record:
         states = np.empty((candidates, setup.steps + 1, size))
@@ -305,7 +305,7 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None, recor
              c['stuck_value'], c['thrust_gain'], c['lag'], c['allocation_t'], c['m_rb'],
              c['added_mass'], c['lin'], c['quad'], c['net_weight'], c['moment_arm'], c['kp'],
              c['kd'], setup.dt, np.array(setup.target), np.array(setup.target_velocity),
-             setup.velocity_weight, setup.tolerance, noise_t, noise is not None,
+             setup.velocity_weight, setup.tolerance, noise_rows, noise is not None,
              rows['thrust_scale'], rows['added_mass_scale'], rows['damping_scale'],
              rows['current_ned'], record, states, commands, cost, time_to_target, final)
     return RolloutResult(cost=cost, time_to_target=time_to_target, final_state=final,

@@ -77,6 +77,23 @@ PASSES_DIGEST = int.from_bytes(hashlib.sha256(Path(__file__).read_bytes()).diges
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
+def noise_pass(noise, k, commands):
+    """
+    Add step k's command noise to S candidates: commands[j, s] += noise[s, k, j].
+
+    noise (S, K, n): in the callers' layout (run s's step k is one cache line of n values),
+    read in place, run by run. The kernels took a transposed (K, n, S) copy, 3.6 MB for S =
+    150 and K = 600 and 0.25 to 0.4 ms per call, more than this pass costs over the K steps
+    (feedback kernel, re-allocation: 5.07 -> 4.60 ms a call; measured 18 December 2026).
+    commands (n, S) in/out: the asked commands, before thruster_pass.
+    """
+    n_thrusters = commands.shape[0]
+    for s in range(commands.shape[1]):
+        for j in range(n_thrusters):
+            commands[j, s] += noise[s, k, j]
+
+
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
 def thruster_pass(commands, j, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, allocation_t,
                   rotors, thrust, tau):
     """

@@ -76,6 +76,26 @@ def test_reallocation_kernel_equals_the_reference(vehicle, name) -> None:
     assert_same(batched, [feedback_reference_rollout(setup, law, noise[s]) for s in range(3)])
 
 
+@pytest.mark.parametrize('name', ['surge_port dead', 'sway dead'])
+def test_one_setup_flown_with_other_gains_and_goals_follows_each(vehicle, name) -> None:
+    # The kernel keeps the law's constants per (setup, gains): flown again on the same setup
+    # with other gains, or toward another goal, each call must still equal its own reference.
+    faults = FAULT_CASES[name]
+    setup = setup_for(vehicle, faults, (2.0, 1.0), horizon=20.0)
+    noise = np.random.default_rng(7).normal(0.0, 0.03, (2, setup.steps, 5))
+    finals = []
+    for gains, goal in ((FeedbackGains(), (2.0, 1.0)),
+                        (FeedbackGains(position_gain=0.6, max_speed=0.3), (2.0, 1.0)),
+                        (FeedbackGains(), (-1.0, 2.0))):
+        law = ReallocationFeedback(vehicle, faults, goal + (DEPTH,), DEPTH, gains)
+        batched = batched_feedback_rollout(setup, law, noise, record=True)
+        assert_same(batched, [feedback_reference_rollout(setup, law, noise[s])
+                              for s in range(2)])
+        finals.append(batched.final_state)
+    assert np.abs(finals[0] - finals[1]).max() > 1e-3
+    assert np.abs(finals[0] - finals[2]).max() > 1e-3
+
+
 def plan_of(vehicle, faults, goal, horizon=30.0, **start) -> tuple:
     """Return a plan (states, commands) to track: a noiseless re-allocation run."""
     setup = setup_for(vehicle, faults, goal[:2], horizon=horizon, **start)
