@@ -57,6 +57,15 @@ fault_monitor_node:
     # than 0.1 (and a partial or inverted efficiency under 0.1 is reported as dead): finer
     # changes would make the recovery node re-plan for nothing.
     update_tolerance: 0.1
+    # A published stuck command is re-published when its estimate moves by more than 0.005.
+    # A stuck rotor's thrust acts all the time, whatever is asked, and the recovery flies
+    # against it: 0.31 published for 0.30 is 7 % of that thrust, and it was kept under 0.1. In
+    # the scenario matrix's 36 flights with the sway thruster stuck at 0.3 (rest and cruising,
+    # three goals, nominal and mismatched water, seeds 0 to 2) with this detector in the loop,
+    # the recovery reached 9 of 36 at 0.1 and 0.02, 14 at 0.01, 20 at 0.005, 16 at 0.003
+    # (18 December 2026). A refinement does not stop the recovery: the running plan is checked
+    # against it (core/executive.py); at 0.005 it came 1 to 8 times a minute in those flights.
+    stuck_update_tolerance: 0.005
     # /diagnostics period, s of the node clock: the 1 Hz of the topic contract. Read-only.
     diagnostics_period_s: 1.0
     # A healthy thruster that gave no evidence (expected and measured thrust below `guard`, or no

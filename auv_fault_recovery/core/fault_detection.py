@@ -40,7 +40,8 @@ shared/REFERENCE.md):
      rotor has settled, and reported only once there are such samples). At isolation the
      report is dead unless a scaled model, and then stuck, is decisively better
      (DECISIVE_BIC); afterwards the report changes kind on decisive evidence, or value by more
-     than `update_tolerance`, once the change has been selected for `persistence_s`;
+     than `update_tolerance` (a stuck command: `stuck_update_tolerance`), once the change has
+     been selected for `persistence_s`;
   7. clearing: a faulty thruster whose residual stays below `clear_fraction` times the threshold
      for `clear_time_s` of guarded time (hysteresis in level and time), and which the healthy
      model then explains decisively better than the published fault, is healthy again.
@@ -117,8 +118,10 @@ CONFIG_RANGES = {
     'settle_time_s': (0.0, 60.0, 'no evidence is taken for this long after a (re)start of the '
                       'prediction, s'),
     'estimation_window_s': (0.01, 600.0, 'forgetting time constant of the fault estimate, s'),
-    'update_tolerance': (0.0, 1.0, 'change of an estimated efficiency or stuck command that '
-                         'republishes the fault'),
+    'update_tolerance': (0.0, 1.0, 'change of an estimated efficiency (or of a stuck command, '
+                         'from partial or dead) that republishes the fault'),
+    'stuck_update_tolerance': (0.0, 1.0, 'change of an estimated stuck command that republishes '
+                               'a stuck fault'),
 }
 
 
@@ -143,6 +146,7 @@ class DetectorConfig:
     settle_time_s: float = 0.6
     estimation_window_s: float = 2.0
     update_tolerance: float = 0.1
+    stuck_update_tolerance: float = 0.005
 
     def __post_init__(self) -> None:
         """Check every field is a finite number in its range; raise ValueError otherwise."""
@@ -598,11 +602,14 @@ class FaultDetector:
         """
         Follow the estimate once a different fault has been selected for persistence_s.
 
-        Different: another kind, or a value more than update_tolerance from the published one.
+        Different: another kind, or a value more than update_tolerance from the published one;
+        between two stuck commands, more than stuck_update_tolerance (config/fault_monitor.yaml
+        says why it is finer).
         """
         published = self._published[i]
         selected = self._select(i, published.kind)
-        tolerance = self._config.update_tolerance
+        tolerance = self._config.stuck_update_tolerance \
+            if selected.kind == published.kind == 'stuck' else self._config.update_tolerance
         if selected.kind == published.kind and \
                 abs(selected.value - published.value) <= tolerance:
             self._candidate[i] = None

@@ -252,6 +252,28 @@ def test_stuck_thruster_found_while_commanded_nothing(vehicle: VehicleConfig) ->
     assert detector.faults.stuck_command[2] == pytest.approx(0.5, abs=0.1)
 
 
+@pytest.mark.parametrize('thruster, seed', [(4, 3), (2, 1)])
+def test_a_stuck_command_first_reported_off_is_refined(vehicle: VehicleConfig, thruster: int,
+                                                       seed: int) -> None:
+    # These runs' first stuck reports are 0.010 and 0.008 off 0.3 (0.29, the noise of a short
+    # estimate). The stuck thrust acts all the time, so the finer stuck_update_tolerance
+    # republishes the estimate as it settles; update_tolerance alone (0.1) kept the first one.
+    fault = FaultState.healthy(N).with_fault(thruster, kind='stuck', value=0.3)
+
+    def stuck_reports(config: DetectorConfig) -> list:
+        changes = run(FaultDetector(vehicle, config), thruster_data(
+            vehicle, lambda t: np.zeros(N), fault_from(FAULT_START, fault), FAULT_START + 20.0,
+            seed=seed))
+        return [state.stuck_command[thruster] for _, state in changes
+                if state.kind(thruster) == 'stuck']
+
+    refined = stuck_reports(DetectorConfig())
+    coarse = stuck_reports(DetectorConfig(stuck_update_tolerance=0.1))
+    assert len(coarse) == 1 and abs(coarse[0] - 0.3) > 0.007
+    assert refined[0] == coarse[0] and len(refined) >= 2
+    assert refined[-1] == pytest.approx(0.3, abs=0.003)
+
+
 def test_two_dead_thrusters_isolated_together(vehicle: VehicleConfig) -> None:
     dead = FaultState.with_dead(N, [0, 3])
     detector = FaultDetector(vehicle)
