@@ -53,9 +53,9 @@ fault_monitor_node:
     # rotor time constants; long enough to tell a stuck rotor from a partial one once the
     # command moves, short enough to follow a thruster that changes.
     estimation_window_s: 2.0
-    # A published efficiency or stuck command is re-published when the estimate moves by more
-    # than 0.1 (and a partial or inverted efficiency under 0.1 is reported as dead): finer
-    # changes would make the recovery node re-plan for nothing.
+    # A published efficiency is re-published when the estimate moves by more than 0.1 (and a
+    # partial or inverted efficiency under 0.1 is reported as dead): finer changes would make
+    # the recovery node check its plan for nothing. A stuck command: stuck_update_tolerance.
     update_tolerance: 0.1
     # A published stuck command is re-published when its estimate moves by more than 0.005.
     # A stuck rotor's thrust acts all the time, whatever is asked, and the recovery flies

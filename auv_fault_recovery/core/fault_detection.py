@@ -118,8 +118,8 @@ CONFIG_RANGES = {
     'settle_time_s': (0.0, 60.0, 'no evidence is taken for this long after a (re)start of the '
                       'prediction, s'),
     'estimation_window_s': (0.01, 600.0, 'forgetting time constant of the fault estimate, s'),
-    'update_tolerance': (0.0, 1.0, 'change of an estimated efficiency (or of a stuck command, '
-                         'from partial or dead) that republishes the fault'),
+    'update_tolerance': (0.0, 1.0, 'change of an estimated efficiency that republishes the '
+                         'fault; a partial or inverted efficiency below it is reported dead'),
     'stuck_update_tolerance': (0.0, 1.0, 'change of an estimated stuck command that republishes '
                                'a stuck fault'),
 }
