@@ -208,8 +208,11 @@ def predict_flight(plan: RecoveryPlan, setup: RolloutSetup, state: np.ndarray,
     setup: the plan's setup, or one with other faults (a refined estimate), with theta the
     plan's parameters on that setup's driven thrusters (receding_horizon.on_refined_faults;
     None: plan.theta). Open loop as receding_horizon.predict_under_plan; a feedback strategy
-    with a fresh copy of its law.
+    with a fresh copy of its law. A plan_time < 0 (a state stamped before the plan took
+    over: the latest odometry is up to a sample older than the node's control tick) is
+    predicted from the plan's start.
     """
+    plan_time = max(0.0, plan_time)
     if plan.strategy == 'open_loop':
         return predict_under_plan(setup, plan.theta if theta is None else theta, state,
                                   plan_time, duration)

@@ -432,6 +432,32 @@ def test_a_refined_estimate_does_not_restart_the_recovery() -> None:
     np.testing.assert_allclose(start[7:], state[7:], rtol=0.0, atol=1e-9)
 
 
+@pytest.mark.parametrize('strategy', ['reallocation', 'paper'])
+def test_odometry_stamped_just_before_the_plan_took_over_is_predicted_from_its_start(
+        strategy: str) -> None:
+    # The node's odometry comes at 50 Hz, its control ticks at 20 Hz: at the first tick of a
+    # plan the latest odometry can be stamped a few ms before the plan's start. A refined
+    # estimate checked then, and a replan asked then, predicted the plan from a negative plan
+    # time, which the feedback laws reject: the recovery node died in the demo (stuck 0.3).
+    partial = FaultState.healthy(N).with_fault(0, kind='partial', value=0.5)
+    executive = started(faults=partial, strategy=strategy, replan_deviation_m=1e-6)
+    [first] = complete(executive, 0.1)
+    executive.on_odometry(first.start_s - 0.016, executive.active.plan.setup.start)
+    stuck = FaultState.healthy(N).with_fault(0, kind='stuck', value=0.3)
+    executive.on_faults(first.start_s - 0.01, stuck)
+    executive.tick(first.start_s)
+    [update] = executive.take_requests()
+    assert update.kind == 'update'
+    plan, failure = run_request(executive, update, first.start_s + 0.1)
+    assert failure == '' and plan is not None
+    # From the plan's start: as the same odometry stamped at the start.
+    running = executive.active.plan
+    setup = running.setup
+    late = predict_flight(running, setup, np.array(setup.start), -0.016, 1.0)
+    np.testing.assert_array_equal(late, predict_flight(running, setup, np.array(setup.start),
+                                                       0.0, 1.0))
+
+
 def test_a_new_thruster_failing_starts_a_fresh_plan_with_a_hold() -> None:
     executive = started(replan_period_s=1.0)
     [first] = complete(executive, 0.1)
