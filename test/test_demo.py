@@ -159,6 +159,15 @@ def test_recovery_plan_is_the_first_after_the_last_fault_change() -> None:
                         (9.0, 4.0, {'id': 'replan'})]}
     assert analysis.recovery_plan(record)[2]['id'] == 'first'
     assert analysis.recovery_plan({'faults': record['faults'], 'plans': []}) is None
+    # A stuck command refined after the last plan is no new fault set (the demo lost its plan,
+    # and its result, to the monitor's refinement of a stuck sway command); a kind change is.
+    partial = healthy.with_fault(4, kind='partial', value=0.46)
+    stuck = healthy.with_fault(4, kind='stuck', value=0.30)
+    refined = {'faults': [(0.0, 1.0, healthy), (5.0, 2.0, partial), (6.0, 2.5, stuck),
+                          (9.5, 4.5, healthy.with_fault(4, kind='stuck', value=0.31))],
+               'plans': [(5.5, 2.2, {'id': 'for partial'}), (7.0, 3.0, {'id': 'for stuck'}),
+                         (9.0, 4.0, {'id': 'replan'})]}
+    assert analysis.recovery_plan(refined)[2]['id'] == 'for stuck'
 
 
 def test_result_line_format() -> None:

@@ -47,14 +47,17 @@ def recovery_plan(record: dict) -> tuple | None:
     """
     Return (sim s, wall s, plan) of the plan that answered the last fault set, or None.
 
-    That is the first `recovery/plan` message after the last change of `thruster_faults`: the
-    node republishes the plan on every replan (replan_period_s), and the report is about the
-    plan computed when the fault was detected.
+    That is the first `recovery/plan` message after the last change of `thruster_faults`' kinds:
+    the node republishes the plan on every replan (replan_period_s), and the report is about the
+    plan computed when the fault was detected. A new value of the same kinds (the monitor
+    republishes a stuck command as its estimate settles) is a refinement, not a new fault set:
+    the node checks the running plan against it, and may plan no more.
     """
     changes = []
     for _, wall, faults in record.get('faults', []):
-        if not changes or faults != changes[-1][1]:
-            changes.append((wall, faults))
+        kinds = tuple(faults.kind(i) for i in range(faults.thruster_count))
+        if not changes or kinds != changes[-1][1]:
+            changes.append((wall, kinds))
     since = changes[-1][0] if changes else -math.inf
     plans = [entry for entry in record.get('plans', []) if entry[1] >= since]
     return plans[0] if plans else None
