@@ -313,6 +313,7 @@ class RecoveryExecutive:
         self._replan_retry_s = -math.inf
         self._end_error_replanned: tuple | None = None    # (plan, its predicted final error)
         self._fault_update_checked: FaultState | None = None
+        self._check_failure = ''
         self._mission_end_s = math.nan
         self._first_start_s = math.nan
         self._hold_depth = math.nan
@@ -496,8 +497,22 @@ class RecoveryExecutive:
             if flown is not None:
                 command = flown
                 if not self.busy():
-                    self._check_replan(now, active)
+                    self._guarded_check_replan(now, active)
         return command
+
+    def _guarded_check_replan(self, now: float, active: ActivePlan) -> None:
+        # The check only decides whether to plan again: where it fails (a prediction it cannot
+        # make), the running plan flies on and the failure is logged, once per message. An
+        # exception here would leave the control tick, and the node with it (it did once, a
+        # prediction from a negative plan time; predict_flight).
+        try:
+            self._check_replan(now, active)
+        except Exception as error:  # noqa: B902 - the running plan must outlive the check
+            text = f'replan check failed, the running plan goes on: {type(error).__name__}: ' \
+                f'{error}'
+            if text != self._check_failure:
+                self._check_failure = text
+                self._log('error', text)
 
     # Status -----------------------------------------------------------------------------
     def distance_to_goal(self) -> float:

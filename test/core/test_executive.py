@@ -458,6 +458,29 @@ def test_odometry_stamped_just_before_the_plan_took_over_is_predicted_from_its_s
                                                        0.0, 1.0))
 
 
+def test_a_failing_replan_check_leaves_the_running_plan_flying(monkeypatch) -> None:
+    partial = FaultState.healthy(N).with_fault(0, kind='partial', value=0.5)
+    executive = started(faults=partial, strategy='reallocation', replan_deviation_m=0.1)
+    [first] = complete(executive, 0.1)
+    now = first.start_s + 0.5
+    state = np.array(executive.active.plan.setup.start)
+    executive.on_odometry(now, state)
+    expected = executive.tick(now)
+    logs(executive)
+
+    def broken(*args) -> float:
+        raise RuntimeError('cannot predict')
+    monkeypatch.setattr(executive, '_fault_update_effect', broken)
+    executive.on_faults(now, partial.with_fault(0, kind='partial', value=0.45))
+    np.testing.assert_array_equal(executive.tick(now), expected)
+    executive.tick(now + 0.05)
+    assert executive.mode == 'executing' and not executive.take_requests()
+    errors = [event[2] for event in executive.take_events()
+              if event[0] == 'log' and event[1] == 'error']
+    assert errors == ['replan check failed, the running plan goes on: RuntimeError: '
+                      'cannot predict']
+
+
 def test_a_new_thruster_failing_starts_a_fresh_plan_with_a_hold() -> None:
     executive = started(replan_period_s=1.0)
     [first] = complete(executive, 0.1)
