@@ -23,14 +23,13 @@ the readable version and the oracle (feedback_reference_rollout): tests hold the
 Per-run state: the held heading of the re-allocation law (held, held_c, held_s rows).
 """
 
-from collections import OrderedDict
 import math
-import threading
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core import feedback
-from auv_fault_recovery.core._kernel import model_constants, perturbation_rows
+from auv_fault_recovery.core._kernel import model_constants, perturbation_rows, SetupCache
 from auv_fault_recovery.core._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
+from auv_fault_recovery.core._kernel_passes import ned_velocity
 from auv_fault_recovery.core._kernel_passes import noise_pass, PASSES_DIGEST, record_state
 from auv_fault_recovery.core._kernel_passes import rigid_body_pass, thruster_pass
 from auv_fault_recovery.core.rollout import horizontal_velocity, RolloutResult, RolloutSetup
@@ -181,14 +180,7 @@ def _tracking_error(gains, planar, ref, s, px, py, qw, qx, qy, qz, u, v, w, r, h
     m_n = planar[2]
     c = hc[s]
     sn = hs[s]
-    w0 = qw[s]
-    x0 = qx[s]
-    y0 = qy[s]
-    z0 = qz[s]
-    north = ((1.0 - 2.0 * (y0 * y0 + z0 * z0)) * u[s] + 2.0 * (x0 * y0 - z0 * w0) * v[s]
-             + 2.0 * (x0 * z0 + y0 * w0) * w[s])
-    east = (2.0 * (x0 * y0 + z0 * w0) * u[s] + (1.0 - 2.0 * (x0 * x0 + z0 * z0)) * v[s]
-            + 2.0 * (y0 * z0 - x0 * w0) * w[s])
+    north, east = ned_velocity(qw[s], qx[s], qy[s], qz[s], u[s], v[s], w[s])
     ax = kv * (kp * (ref[REF_X, s] - px[s]) + ref[REF_VN, s] - north)
     ay = kv * (kp * (ref[REF_Y, s] - py[s]) + ref[REF_VE, s] - east)
     a_u = c * ax + sn * ay
@@ -483,14 +475,11 @@ def _law_constants(alloc: 'feedback.PlanarAllocation', g: 'feedback.FeedbackGain
     }
 
 
-# The law's constants of the latest (setup, gains), by the setup's identity as
-# _kernel.model_constants: the portfolio and the benchmarks fly one setup many times, and
-# building the allocation again (an SVD and pseudo-inverses) cost 0.23 ms of Python per call,
-# 5 % of a call of 150 runs of 600 steps (measured 18 December 2026). The entry holds its setup,
-# so that an id is not reused while the entry lives; the lock: the node's threads share it.
-_LAW_CACHE_SIZE = 16
-_law_cache: OrderedDict = OrderedDict()
-_law_lock = threading.Lock()
+# The law's constants of the latest (setup, gains): the portfolio and the benchmarks fly one
+# setup many times, and building the allocation again (an SVD and pseudo-inverses) cost 0.23 ms
+# of Python per call, 5 % of a call of 150 runs of 600 steps (measured 18 December 2026).
+_law_constants_cache = SetupCache(lambda setup, gains: _law_constants(
+    feedback.PlanarAllocation(setup.vehicle, setup.faults, gains.rcond), gains))
 
 
 def law_constants(setup: RolloutSetup, gains: 'feedback.FeedbackGains') -> dict:
@@ -498,22 +487,9 @@ def law_constants(setup: RolloutSetup, gains: 'feedback.FeedbackGains') -> dict:
     Return the kernel arguments of the law over setup's vehicle and faults with these gains.
 
     The same for both kinds and any goal (the goal and plans are per-call inputs). Built once
-    per (setup, gains) and shared by the calls that follow: callers must not write to them.
+    per (setup, gains) (_kernel.SetupCache): callers must not write to them.
     """
-    key = (id(setup), gains)
-    with _law_lock:
-        entry = _law_cache.get(key)
-        if entry is not None and entry[0] is setup:
-            _law_cache.move_to_end(key)
-            return entry[1]
-    allocation = feedback.PlanarAllocation(setup.vehicle, setup.faults, gains.rcond)
-    constants = _law_constants(allocation, gains)
-    with _law_lock:
-        _law_cache[key] = (setup, constants)
-        _law_cache.move_to_end(key)
-        while len(_law_cache) > _LAW_CACHE_SIZE:
-            _law_cache.popitem(last=False)
-    return constants
+    return _law_constants_cache.get(setup, gains)
 
 
 def _plan_rows(constants: dict, spec: 'feedback.FeedbackSpec', n_runs: int) -> tuple:

@@ -26,6 +26,7 @@ hold the two to 1e-9); read that one first.
 from collections import OrderedDict
 import math
 import threading
+from typing import Any, Callable, Hashable
 
 from auv_fault_recovery.core import dynamics
 from auv_fault_recovery.core._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
@@ -202,14 +203,44 @@ def _model_constants(setup: RolloutSetup) -> dict:
     }
 
 
-# model_constants of the latest setups, by identity: a search calls the kernel with one setup
-# for every generation (600 in the default budget), and building the constants again each time
-# cost 1 ms of Python (0.6 s of bench_recovery's 4.7 s, profiled), a quarter of a call.
-# Each entry holds its setup, so that an id is not reused while its entry lives. The lock: the
-# node's worker and control threads both call the kernels.
-_CONSTANTS_CACHE_SIZE = 16
-_constants_cache: OrderedDict = OrderedDict()
-_constants_lock = threading.Lock()
+class SetupCache:
+    """
+    What the kernels build from a setup, kept for the latest setups, by the setup's identity.
+
+    A setup is immutable, so what is built from it (with an optional hashable extra key) can be
+    shared by the calls that follow: callers must not write to it. Each entry holds its setup,
+    so that an id is not reused while the entry lives. The lock: the node's worker and control
+    threads both call the kernels. build(setup, extra) makes a missing entry.
+    """
+
+    def __init__(self, build: Callable[[RolloutSetup, Any], Any], size: int = 16) -> None:
+        """Keep up to `size` entries built by `build`, the least recently used dropped."""
+        self._build = build
+        self._size = size
+        self._entries: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, setup: RolloutSetup, extra: Hashable = None) -> Any:
+        """Return the entry of (setup, extra), built on first use."""
+        key = (id(setup), extra)
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None and entry[0] is setup:
+                self._entries.move_to_end(key)
+                return entry[1]
+        value = self._build(setup, extra)
+        with self._lock:
+            self._entries[key] = (setup, value)
+            self._entries.move_to_end(key)
+            while len(self._entries) > self._size:
+                self._entries.popitem(last=False)
+        return value
+
+
+# model_constants of the latest setups: a search calls the kernel with one setup for every
+# generation (600 in the default budget), and building the constants again each time cost 1 ms
+# of Python (0.6 s of bench_recovery's 4.7 s, profiled), a quarter of a call.
+_model_constants_cache = SetupCache(lambda setup, _: _model_constants(setup))
 
 
 def model_constants(setup: RolloutSetup) -> dict:
@@ -218,22 +249,10 @@ def model_constants(setup: RolloutSetup) -> dict:
 
     vehicle_constants(setup.vehicle, setup.faults), and: features (K, F), roles (n,) int64,
     param_offset (n,) int64 (-1 where not driven), depth_sign (n,), lag (float, the rotor lag
-    of setup.dt), kp, kd (floats, the depth hold). A setup is immutable, so its constants are
-    built once and shared by the calls that follow: callers must not write to them.
+    of setup.dt), kp, kd (floats, the depth hold). Built once per setup (SetupCache): callers
+    must not write to them.
     """
-    key = id(setup)
-    with _constants_lock:
-        entry = _constants_cache.get(key)
-        if entry is not None and entry[0] is setup:
-            _constants_cache.move_to_end(key)
-            return entry[1]
-    constants = _model_constants(setup)
-    with _constants_lock:
-        _constants_cache[key] = (setup, constants)
-        _constants_cache.move_to_end(key)
-        while len(_constants_cache) > _CONSTANTS_CACHE_SIZE:
-            _constants_cache.popitem(last=False)
-    return constants
+    return _model_constants_cache.get(setup)
 
 
 def perturbation_rows(setup: RolloutSetup, perturbation: ModelPerturbation | None,

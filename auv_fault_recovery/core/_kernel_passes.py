@@ -338,6 +338,16 @@ def cost_pass(px, py, tx, ty, dt, tolerance, t_k, cost, time_hit):
         time_hit[s] = t_k if (d <= tolerance and time_hit[s] > t_k) else time_hit[s]
 
 
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
+def ned_velocity(w0, x0, y0, z0, u, v, w):
+    """Return the NED (north, east) velocity of a body velocity (u, v, w) at attitude q."""
+    north = ((1.0 - 2.0 * (y0 * y0 + z0 * z0)) * u + 2.0 * (x0 * y0 - z0 * w0) * v
+             + 2.0 * (x0 * z0 + y0 * w0) * w)
+    east = (2.0 * (x0 * y0 + z0 * w0) * u + (1.0 - 2.0 * (x0 * x0 + z0 * z0)) * v
+            + 2.0 * (y0 * z0 - x0 * w0) * w)
+    return north, east
+
+
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
 def final_velocity_cost(qw, qx, qy, qz, u, v, w, target_velocity, velocity_weight, cost,
                         out_cost):
@@ -348,14 +358,7 @@ def final_velocity_cost(qw, qx, qy, qz, u, v, w, target_velocity, velocity_weigh
     cost (S,): the running sum of cost_pass; out_cost (S,) out.
     """
     for s in range(qw.shape[0]):
-        w0 = qw[s]
-        x0 = qx[s]
-        y0 = qy[s]
-        z0 = qz[s]
-        north = ((1.0 - 2.0 * (y0 * y0 + z0 * z0)) * u[s] + 2.0 * (x0 * y0 - z0 * w0) * v[s]
-                 + 2.0 * (x0 * z0 + y0 * w0) * w[s])
-        east = (2.0 * (x0 * y0 + z0 * w0) * u[s] + (1.0 - 2.0 * (x0 * x0 + z0 * z0)) * v[s]
-                + 2.0 * (y0 * z0 - x0 * w0) * w[s])
+        north, east = ned_velocity(qw[s], qx[s], qy[s], qz[s], u[s], v[s], w[s])
         ex = north - target_velocity[0]
         ey = east - target_velocity[1]
         out_cost[s] = cost[s] + velocity_weight * math.sqrt(ex * ex + ey * ey)
