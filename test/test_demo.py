@@ -273,6 +273,30 @@ def test_reallocation_uses_processes_like_one(tmp_path: Path) -> None:
     assert np.array_equal(one, two)
 
 
+def test_every_row_sees_the_same_odometry_noise(tmp_path: Path) -> None:
+    # With the mock's sensor noise every row's controller sees a noisy odometry: the paths
+    # move away from the true-state ones, the same run sees the same sequence whatever the
+    # split over processes, and the open-loop rows go through the same loop (their depth hold
+    # reads the odometry), no longer the kernel.
+    record, _, plan = _synthetic_run(tmp_path)
+    setup = comparison.analyse_plan(record, comparison=False).setup.with_changes(horizon=3.0)
+    noise = command_noise(setup, 4, 0.02, 3)
+    sensed = comparison.RunConditions(sensor_noise=(0.01, 0.002, 0.005, 0.002))
+    clean = comparison.feedback_paths(setup, 5.0, noise, True)
+    one = comparison.feedback_paths(setup, 5.0, noise, True, 1, sensed, seed=3)
+    two = comparison.feedback_paths(setup, 5.0, noise, True, 2, sensed, seed=3)
+    assert np.array_equal(one, two)
+    assert np.max(np.abs(one - clean)) > 1e-4
+    assert not np.array_equal(one, comparison.feedback_paths(setup, 5.0, noise, True, 1, sensed,
+                                                             seed=4))
+    theta = plan.candidate_thetas[0]
+    kernel = comparison.policy_paths(setup, theta, noise)
+    loop = comparison.policy_paths(setup, theta, noise, sensed, seed=3)
+    assert not np.array_equal(kernel, loop)
+    with pytest.raises(ValueError, match='sensor_noise'):
+        comparison.RunConditions(sensor_noise=(0.01, -1.0, 0.0, 0.0))
+
+
 def test_the_reallocation_row_is_the_kernels_flight_of_the_law(tmp_path: Path) -> None:
     # Row (b) flies the law strategy:=reallocation flies: the demo's loop on the model, and
     # under the mock's conditions with the same truth, equals the compiled feedback kernel.

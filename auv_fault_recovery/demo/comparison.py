@@ -46,9 +46,13 @@ onboard model (nominal vehicle, the faults the monitor reported); the physics is
       the nominal model with the reported faults, through the first --mpc-runs of the same noise
       sequences (0 by default: a run costs about 30 s of CPU here, measured); the analysis
       says so when it is left out or core/control/mpc.py is absent.
-(a) and (b) are closed-loop (10 Hz at dt = 0.1 s, on the true state: no sensor noise); (c) and
-(d) open-loop time-dependent policies with the depth hold, as the recovery node flies its first
-plan. Metrics per method over its runs: final distance to the target at T (mean, 95th
+Every row flies the same loop (rollout.loop_rollout at the plan's dt) through the same command
+noise and sees the same odometry noise (the mock's position, orientation and velocity noise,
+one sequence per run shared by the rows): (a), (b) and (f) are closed-loop, (c) and (d)
+open-loop time-dependent policies with the depth hold from the odometry, as the recovery node
+flies its first plan. Each row says its number of runs n (M for (a)-(d), --mpc-runs for (f),
+1 for (e)); when the node selected rank 1, (c) and (d) are the same policy, and the rows say
+so (`same_as`). Metrics per method over its runs: final distance to the target at T (mean, 95th
 percentile with linear interpolation), the share of runs ending within epsilon and within the
 near radius (0.2 m), and the time to target: the first time within the near radius, a run that
 never gets there counting T (as eq. 5 counts the horizon for the epsilon radius).
@@ -63,6 +67,7 @@ from typing import Any, Sequence
 from auv_fault_recovery.core.control import NominalController, ReallocationFeedback
 from auv_fault_recovery.core.model import FaultState, perturbed_vehicle, VehicleConfig
 from auv_fault_recovery.core.planning import COVARIANCE_METRICS, score_candidates
+from auv_fault_recovery.core.recovery import measured_state
 from auv_fault_recovery.core.sim import batched_rollout, command_noise, depth_hold_command, \
     loop_rollout, ROLE_DEPTH_HOLD, RolloutSetup
 from auv_fault_recovery.demo.analysis import flown_metrics, recovery_plan
@@ -76,6 +81,11 @@ METHODS = (
     ('e', 'as_flown', '(e) the recovery as flown (n = 1)'),
 )
 MPC_METHOD = ('f', 'mpc', '(f) NMPC (core/control/mpc.py), closed loop')
+# The sensor noise's random stream (beside the command noise's): numpy seed [seed, 7, run].
+SENSOR_STREAM = 7
+# The mock vehicle's odometry noise parameters, in RunConditions.sensor_noise's order.
+SENSOR_PARAMETERS = ('position_noise_std', 'orientation_noise_std', 'linear_velocity_noise_std',
+                     'angular_velocity_noise_std')
 
 
 def truth_vehicle(vehicle: VehicleConfig, damping_scale: float,
@@ -102,6 +112,9 @@ class RunConditions:
     current_east: float = 0.0           # m/s
     command_noise_std: float = 0.0      # on the normalised commands
     faults: FaultState | None = None    # the injected fault; None: the one the monitor reported
+    # The odometry's noise std (position m, roll/pitch/yaw rad, linear m/s, angular rad/s):
+    # what every row's controller sees instead of the true state, as the recovery did.
+    sensor_noise: tuple = (0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         """Validate: positive finite scales, finite current, noise >= 0."""
@@ -114,6 +127,10 @@ class RunConditions:
                 raise ValueError(f'{name} must be finite')
         if not (math.isfinite(self.command_noise_std) and self.command_noise_std >= 0.0):
             raise ValueError(f'command_noise_std must be >= 0, got {self.command_noise_std!r}')
+        noise = tuple(float(x) for x in self.sensor_noise)
+        if len(noise) != 4 or not all(math.isfinite(x) and x >= 0.0 for x in noise):
+            raise ValueError(f'sensor_noise must be 4 stds >= 0, got {self.sensor_noise!r}')
+        object.__setattr__(self, 'sensor_noise', noise)
 
     @classmethod
     def from_record(cls, record: dict, thruster_count: int) -> 'RunConditions':
@@ -131,7 +148,8 @@ class RunConditions:
                    thrust_scale=float(mock.get('thrust_scale', 1.0)),
                    current_north=float(mock.get('current_north', 0.0)),
                    current_east=float(mock.get('current_east', 0.0)),
-                   command_noise_std=float(mock.get('command_noise_std', 0.0)), faults=faults)
+                   command_noise_std=float(mock.get('command_noise_std', 0.0)), faults=faults,
+                   sensor_noise=tuple(float(mock.get(name, 0.0)) for name in SENSOR_PARAMETERS))
 
     @property
     def current_ned(self) -> np.ndarray | None:
@@ -143,17 +161,25 @@ class RunConditions:
         """Return the faults of the physics: the injected one, else the believed one."""
         return believed if self.faults is None else self.faults
 
+    @property
+    def sensed(self) -> bool:
+        """Return whether the controllers see a noisy odometry."""
+        return any(self.sensor_noise)
+
     def describe(self) -> str:
         """Return the conditions in a few words, for the comparison's title."""
+        position, _, velocity, _ = self.sensor_noise
         return (f'damping x {self.damping_scale:g}, thrust x {self.thrust_scale:g}, current '
                 f'({self.current_north:g}, {self.current_east:g}) m/s N/E, command noise '
-                f'sigma {self.command_noise_std:g}')
+                f'sigma {self.command_noise_std:g}, odometry noise {position:g} m, '
+                f'{velocity:g} m/s')
 
     def as_dict(self) -> dict:
         """Return the conditions as JSON-friendly numbers."""
         return {'damping_scale': self.damping_scale, 'thrust_scale': self.thrust_scale,
                 'current_north': self.current_north, 'current_east': self.current_east,
                 'command_noise_std': self.command_noise_std,
+                'sensor_noise': list(self.sensor_noise),
                 'faults': None if self.faults is None else
                 [self.faults.kind(i) for i in range(self.faults.thruster_count)]}
 
@@ -241,20 +267,35 @@ def _parallel(function, chunks: Sequence[tuple], jobs: int) -> np.ndarray:
         return np.concatenate([f.result() for f in futures])
 
 
-def _split(noise: np.ndarray, jobs: int) -> list:
+def _split(noise: np.ndarray, jobs: int, conditions: 'RunConditions', seed: int) -> list:
+    """Return [(chunk of the noise, its sensing argument of _truth_paths)], jobs chunks."""
     jobs = max(1, min(int(jobs), noise.shape[0]))
-    return np.array_split(noise, jobs)
+    chunks, first = [], 0
+    for chunk in np.array_split(noise, jobs):
+        chunks.append((chunk, (conditions.sensor_noise, int(seed), first)
+                       if conditions.sensed else ()))
+        first += chunk.shape[0]
+    return chunks
+
+
+def _on_odometry(command_at, sensing: tuple, run: int):
+    """Return command_at fed the odometry of run `run` (sensing: stds, seed, first run)."""
+    stds, seed, first = sensing
+    rng = np.random.default_rng([seed, SENSOR_STREAM, first + run])
+    return lambda k, state: command_at(k, measured_state(state, rng, stds))
 
 
 def _truth_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
                  current_ned: np.ndarray | None, noise: np.ndarray, command_at,
-                 reset=None) -> np.ndarray:
+                 reset=None, sensing: tuple = ()) -> np.ndarray:
     """
     Fly command_at(k, state) through each noise sequence on the truth; (M, K + 1, 2) paths.
 
-    The controller (command_at, computed on the setup's model) sees the true state; the physics
-    is the truth vehicle with the true faults in the current (rollout.loop_rollout on the setup
-    with those put in). reset() before each run.
+    The controller (command_at, computed on the setup's model) sees the odometry: the true
+    state with sensing = (sensor noise stds, seed, first run index) put on it, the same
+    sequence of sensor noise in run m for every row; () the true state. The physics is the
+    truth vehicle with the true faults in the current (rollout.loop_rollout on the setup with
+    those put in). reset() before each run.
     """
     current = (0.0, 0.0, 0.0) if current_ned is None else tuple(current_ned)
     flown = setup.with_changes(vehicle=truth, faults=faults, driven=(), current=current)
@@ -262,13 +303,14 @@ def _truth_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
     for m in range(noise.shape[0]):
         if reset is not None:
             reset()
-        paths[m] = loop_rollout(flown, command_at, noise[m]).states[:, :2]
+        controller = _on_odometry(command_at, sensing, m) if sensing else command_at
+        paths[m] = loop_rollout(flown, controller, noise[m]).states[:, :2]
     return paths
 
 
 def _feedback_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
                     goal: np.ndarray, noise: np.ndarray, usable_faults: FaultState | None,
-                    current_ned: np.ndarray | None) -> np.ndarray:
+                    current_ned: np.ndarray | None, sensing: tuple = ()) -> np.ndarray:
     """
     Fly a feedback controller through each noise sequence; return (M, K + 1, 2) paths.
 
@@ -282,11 +324,12 @@ def _feedback_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultStat
     else:
         law = ReallocationFeedback(model, usable_faults, tuple(goal), float(goal[2]))
         reset, command = law.reset, lambda k, state: law.command(k * dt, state)
-    return _truth_paths(setup, truth, faults, current_ned, noise, command, reset)
+    return _truth_paths(setup, truth, faults, current_ned, noise, command, reset, sensing)
 
 
 def feedback_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallocate: bool,
-                   jobs: int = 1, conditions: RunConditions | None = None) -> np.ndarray:
+                   jobs: int = 1, conditions: RunConditions | None = None,
+                   seed: int = 0) -> np.ndarray:
     """
     Return the (M, K + 1, 2) paths of a feedback controller through M noise sequences.
 
@@ -294,7 +337,8 @@ def feedback_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallo
     allocation; True is (b), the re-allocation law (core/control/feedback.py, as
     strategy:=reallocation flies it) over the thrusters the reported faults leave controllable. The
     controller works on the setup's model; the physics has the conditions' truth vehicle, fault and
-    current (the setup's own model and faults when conditions is None). jobs > 1 splits the runs
+    current (the setup's own model and faults when conditions is None), and sees the odometry
+    with the conditions' sensor noise (seeded by seed and the run). jobs > 1 splits the runs
     over spawned processes (the loop is pure Python).
     """
     conditions = conditions or RunConditions()
@@ -303,13 +347,13 @@ def feedback_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, reallo
     usable = setup.faults if reallocate else None
     faults = conditions.true_faults(setup.faults)
     return _parallel(_feedback_paths,
-                     [(setup, truth, faults, goal, chunk, usable, conditions.current_ned)
-                      for chunk in _split(noise, jobs)], jobs)
+                     [(setup, truth, faults, goal, chunk, usable, conditions.current_ned, sensing)
+                      for chunk, sensing in _split(noise, jobs, conditions, seed)], jobs)
 
 
 def _policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
                   truth: VehicleConfig, faults: FaultState,
-                  current_ned: np.ndarray | None) -> np.ndarray:
+                  current_ned: np.ndarray | None, sensing: tuple = ()) -> np.ndarray:
     """Fly one open-loop policy (setup's commands) on another physics; (M, K + 1, 2) paths."""
     driven = list(setup.driven)
     driven_commands = setup.driven_commands(theta, setup.step_times())     # (K, driven)
@@ -321,25 +365,27 @@ def _policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
         for j in hold:
             command[j] = depth_hold_command(setup, state, j)
         return command
-    return _truth_paths(setup, truth, faults, current_ned, noise, command_at)
+    return _truth_paths(setup, truth, faults, current_ned, noise, command_at, None, sensing)
 
 
 def policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
-                 conditions: RunConditions | None = None, jobs: int = 1) -> np.ndarray:
+                 conditions: RunConditions | None = None, jobs: int = 1,
+                 seed: int = 0) -> np.ndarray:
     """
     Return the (M, K + 1, 2) paths of one open-loop policy through M noise sequences.
 
     The batched kernel flies them on the setup's own model (conditions None, or the model's),
     and under other conditions (its vehicle and current) when the injected fault is the one
-    reported; otherwise a plain loop with the policy's commands (and
-    the depth hold) computed on the setup's model and the physics of the conditions.
+    reported and the odometry is noiseless; otherwise a plain loop with the policy's commands
+    (and the depth hold, from the odometry) computed on the setup's model and the physics of
+    the conditions.
     """
     conditions = conditions or RunConditions()
     truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
     faults = conditions.true_faults(setup.faults)
     current = conditions.current_ned
     model = truth is setup.vehicle and current is None
-    if faults == setup.faults:
+    if faults == setup.faults and not conditions.sensed:
         # The kernel flies the truth exactly: the policy's commands do not depend on the
         # vehicle, and the depth hold's gains and faults are the same (tested against the loop).
         flown = setup if model else setup.with_changes(
@@ -349,8 +395,9 @@ def policy_paths(setup: RolloutSetup, theta: np.ndarray, noise: np.ndarray,
         result = batched_rollout(flown, np.repeat(np.asarray(theta)[None, :], runs, axis=0),
                                  noise, record=True)
         return result.states[:, :, :2]
-    return _parallel(_policy_paths, [(setup, np.asarray(theta), chunk, truth, faults, current)
-                                     for chunk in _split(noise, jobs)], jobs)
+    return _parallel(_policy_paths,
+                     [(setup, np.asarray(theta), chunk, truth, faults, current, sensing)
+                      for chunk, sensing in _split(noise, jobs, conditions, seed)], jobs)
 
 
 def outcome_metrics(paths: np.ndarray, target: Sequence[float], tolerance: float,
@@ -384,7 +431,7 @@ def outcome_metrics(paths: np.ndarray, target: Sequence[float], tolerance: float
 
 def _mpc_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
                goal: np.ndarray, noise: np.ndarray,
-               current_ned: np.ndarray | None) -> np.ndarray:
+               current_ned: np.ndarray | None, sensing: tuple = ()) -> np.ndarray:
     """Fly core.mpc.NmpcController (synchronous) through each noise sequence; (M, K + 1, 2)."""
     from auv_fault_recovery.core.control import NmpcController
     # Like (a)-(d), the controller knows the nominal model and the reported faults, not the
@@ -395,20 +442,21 @@ def _mpc_paths(setup: RolloutSetup, truth: VehicleConfig, faults: FaultState,
     try:
         return _truth_paths(setup, truth, faults, current_ned, noise,
                             lambda k, state: controller.command(k * setup.dt, state),
-                            controller.reset)
+                            controller.reset, sensing)
     finally:
         controller.close()
 
 
 def mpc_paths(setup: RolloutSetup, goal_z: float, noise: np.ndarray, jobs: int = 1,
-              conditions: RunConditions | None = None) -> np.ndarray:
+              conditions: RunConditions | None = None, seed: int = 0) -> np.ndarray:
     """Return the (M, K + 1, 2) paths of the NMPC (row f) under the conditions, as (a)-(b)."""
     conditions = conditions or RunConditions()
     truth = truth_vehicle(setup.vehicle, conditions.damping_scale, conditions.thrust_scale)
     goal = np.array([setup.target[0], setup.target[1], float(goal_z)])
     return _parallel(_mpc_paths,
                      [(setup, truth, conditions.true_faults(setup.faults), goal, chunk,
-                       conditions.current_ned) for chunk in _split(noise, jobs)], jobs)
+                       conditions.current_ned, sensing)
+                      for chunk, sensing in _split(noise, jobs, conditions, seed)], jobs)
 
 
 def compare(setup: RolloutSetup, thetas: np.ndarray, selected_rank: int, goal_z: float,
@@ -427,11 +475,11 @@ def compare(setup: RolloutSetup, thetas: np.ndarray, selected_rank: int, goal_z:
     conditions = conditions or RunConditions()
     noise = command_noise(setup, runs, conditions.command_noise_std, seed)
     paths = {
-        'no_recovery': feedback_paths(setup, goal_z, noise, False, jobs, conditions),
-        'reallocation': feedback_paths(setup, goal_z, noise, True, jobs, conditions),
-        'de_top1': policy_paths(setup, thetas[0], noise, conditions, jobs),
+        'no_recovery': feedback_paths(setup, goal_z, noise, False, jobs, conditions, seed),
+        'reallocation': feedback_paths(setup, goal_z, noise, True, jobs, conditions, seed),
+        'de_top1': policy_paths(setup, thetas[0], noise, conditions, jobs, seed),
         'covariance_selected': policy_paths(setup, thetas[selected_rank - 1], noise,
-                                            conditions, jobs),
+                                            conditions, jobs, seed),
     }
     rows = []
     for key, name, label in METHODS:
@@ -440,6 +488,8 @@ def compare(setup: RolloutSetup, thetas: np.ndarray, selected_rank: int, goal_z:
             row['rank'] = 1
         elif name == 'covariance_selected':
             row['rank'] = int(selected_rank)
+            if selected_rank == 1:
+                row['same_as'] = 'c'        # the noiseless best was selected: one policy
         if name == 'as_flown':
             if flown is None:
                 continue
@@ -452,7 +502,7 @@ def compare(setup: RolloutSetup, thetas: np.ndarray, selected_rank: int, goal_z:
         rows.append(row)
     if mpc_runs > 0:
         key, name, label = MPC_METHOD
-        paths[name] = mpc_paths(setup, goal_z, noise[:mpc_runs], jobs, conditions)
+        paths[name] = mpc_paths(setup, goal_z, noise[:mpc_runs], jobs, conditions, seed)
         row = {'key': key, 'name': name, 'label': label}
         row.update(outcome_metrics(paths[name], setup.target, setup.tolerance, near, setup.dt))
         rows.append(row)
@@ -546,5 +596,8 @@ def analyse_plan(record: dict, result: dict | None = None, jobs: int = 1,
                                             mpc_runs=mpc_runs)
     if flown is None:
         notes.append('(e) the recovery as flown: no odometry of a finished recovery')
+    if int(plan['selected_rank']) == 1:
+        notes.append('(c) and (d) are the same policy: the covariance selection picked the '
+                     'noiseless best (rank 1)')
     analysis.notes = tuple(notes)
     return analysis

@@ -77,8 +77,14 @@ costs `max_iterations` times that, 12.6 ms median on the loaded machine of doc/r
 December 2026), where the node's 0.15 s buys about 12 iterations and the flights' cap of 30
 is the more generous bound (the peer at its best; on a quiet core, where an iteration costs
 less, the two come closer). A solve
-that ends without converging within its budget keeps the shifted previous solution and says
-so (`last_solve.over_budget`, `stats.over_budget`); the first (cold) solve has its own, larger
+that ends without converging within its budget keeps the shifted previous solution to fly and
+says so (`last_solve.over_budget`, `stats.over_budget`), but the next solve starts from its
+last iterate, not from the kept solution: the iterations carry on across solves, as in
+real-time iteration schemes. Restarting from the kept solution instead, a stuck-sway flight
+(cruising to (3, 0) m, nominal water, seed 1) hit the cap in every solve from t = 36 s on (99 of
+120 solves), flew out its kept solution and drifted 4.61 m off; from the iterate it ended
+0.097 m off, 45 -> 28 s of CPU (doc/results.md, 21 December 2026). The first (cold) solve has
+its own, larger
 budget (`cold_max_iterations`, `cold_solve_budget_s`), and if even that fails the controller
 flies its (feasible) last iterate.
 
@@ -164,6 +170,7 @@ class MpcSettings:
     hold_window_s: float = 5.0              # the held criterion's last seconds before T
     hold_position_weight: float = 5.0       # q_h per node in the hold window, 1/m^2
     hold_velocity_weight: float = 20.0      # q_hv per node in the hold window, s^2/m^2
+    follow_current_estimate: bool = False   # re-solve in the estimate as it evolves (below)
 
     def __post_init__(self) -> None:
         """Validate; raise ValueError naming the first bad field."""
@@ -183,7 +190,7 @@ class MpcSettings:
                      'hold_position_weight', 'hold_velocity_weight'):
             object.__setattr__(self, name, positive(getattr(self, name), name,
                                                     allow_zero=True))
-        for name in ('deterministic', 'model_rotor_lag', 'expand'):
+        for name in ('deterministic', 'model_rotor_lag', 'expand', 'follow_current_estimate'):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f'{name}: expected a bool, got {getattr(self, name)!r}')
         if whole_multiple(self.interval_s, self.model_dt_s) is None:
@@ -230,6 +237,7 @@ class SolveReport:
     over_budget: bool         # not converged within its budget: the shifted previous kept
     cold: bool                # the first solve (no previous solution to start from)
     cost: float
+    violation: float = math.nan   # largest dynamics residual of the iterate returned
 
 
 @dataclass
@@ -333,6 +341,7 @@ class NmpcController:
         """Forget the solution, the statistics and the schedule (a new take-over)."""
         with self._lock:
             self.solution: MpcSolution | None = None
+            self._latest: MpcSolution | None = None
             self.last_solve: SolveReport | None = None
             self.stats = MpcStats()
             self._next_solve_t = -math.inf
@@ -362,7 +371,7 @@ class NmpcController:
 
     def _initial_guess(self, t: float, z0: np.ndarray):
         """
-        Return (z0, x0, lam_x, lam_g, cold): the shifted previous solution or a rough drive.
+        Return (z0, x0, lam_x, lam_g, cold): the shifted latest iterate or a rough drive.
 
         The heading of z0 is unwrapped next to the shifted solution's (the model's heading is
         continuous, the measured one jumps at +-pi; the cost does not depend on it).
@@ -372,14 +381,15 @@ class NmpcController:
             states, controls = self.model.guess(z0, self.goal[:2], self._current, s.intervals,
                                                 s.steps_per_interval)
             return z0, np.concatenate([states.ravel(), controls.ravel()]), None, None, True
-        shift = int(math.floor((t - self.solution.t) / s.interval_s + 1e-9))
-        states = _shift(self.solution.states, shift)
+        source = self.solution if self._latest is None else self._latest
+        shift = int(math.floor((t - source.t) / s.interval_s + 1e-9))
+        states = _shift(source.states, shift)
         z0 = np.array(z0)
         z0[2] = states[0, 2] + (z0[2] - states[0, 2] + math.pi) % (2.0 * math.pi) - math.pi
         states[0] = z0
-        controls = _shift(self.solution.controls, shift)
+        controls = _shift(source.controls, shift)
         guess = np.concatenate([states.ravel(), controls.ravel()])
-        lam_x, lam_g = self.solution.multipliers
+        lam_x, lam_g = source.multipliers
         return z0, guess, lam_x, lam_g, False
 
     def solve(self, t: float, state: np.ndarray) -> SolveReport:
@@ -432,13 +442,17 @@ class NmpcController:
         report = SolveReport(t=t, wall_s=wall, cpu_s=cpu,
                              iterations=int(stats.get('iter_count', -1)), status=status,
                              converged=converged, over_budget=over_budget, cold=cold,
-                             cost=float(result['f']))
+                             cost=float(result['f']), violation=violation)
         return report, solution
 
     def _accept(self, report: SolveReport, solution: MpcSolution) -> None:
         """Take a solution, or keep the shifted previous one when the solve was over budget."""
         self.last_solve = report
         self.stats.add(report)
+        # The next solve starts from this iterate, converged or not: the iterations go on
+        # across solves instead of restarting from a kept solution that ages (module
+        # docstring, "Solve budget").
+        self._latest = solution
         if not report.over_budget or self.solution is None:
             # The first solve has nothing to fall back on: fly its last iterate (the commands
             # are within their limits whatever IPOPT's state).

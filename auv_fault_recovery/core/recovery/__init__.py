@@ -32,6 +32,6 @@ __getattr__, __dir__, __all__ = lazy_face(__name__, {
     'recovery_parameters': ('PARAMETERS', 'STRATEGIES', 'StrategyChoice', 'check_parameters',
                             'coerce_value', 'default_values', 'with_overrides'),
     'closed_loop': ('FlightScenario', 'FlightResult', 'fly_method', 'fly_trajectory',
-                    'method_values', 'measured_state', 'DETECTIONS', 'METHODS', 'FAULT_TYPES',
-                    'STARTS', 'CRUISE_S'),
+                    'method_values', 'measured_state', 'SENSOR_NOISE', 'DETECTIONS', 'METHODS',
+                    'FAULT_TYPES', 'STARTS', 'CRUISE_S'),
 })

@@ -305,15 +305,26 @@ def method_budget(method: str, settings: ExecutiveSettings | None, generations: 
     return '; '.join(parts)
 
 
-def measured_state(state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Return the odometry of a state: the mock vehicle's sensor noise, rotors unmeasured."""
+SENSOR_NOISE = (POSITION_NOISE_M, ORIENTATION_NOISE_RAD, LINEAR_VELOCITY_NOISE,
+                ANGULAR_VELOCITY_NOISE)
+
+
+def measured_state(state: np.ndarray, rng: np.random.Generator,
+                   noise_std: tuple = SENSOR_NOISE) -> np.ndarray:
+    """
+    Return the odometry of a state: sensor noise, rotors unmeasured.
+
+    noise_std: (position m, roll/pitch/yaw rad, linear velocity m/s, angular velocity rad/s),
+    by default the mock vehicle's defaults.
+    """
+    position, orientation, linear, angular = noise_std
     measured = np.array(state)
-    measured[dynamics.STATE_POSITION] += rng.normal(0.0, POSITION_NOISE_M, 3)
+    measured[dynamics.STATE_POSITION] += rng.normal(0.0, position, 3)
     euler = dynamics.quaternion_to_euler(state[dynamics.STATE_QUATERNION])
     measured[dynamics.STATE_QUATERNION] = dynamics.euler_to_quaternion(
-        *(euler + rng.normal(0.0, ORIENTATION_NOISE_RAD, 3)))
-    measured[dynamics.STATE_LINEAR_VELOCITY] += rng.normal(0.0, LINEAR_VELOCITY_NOISE, 3)
-    measured[dynamics.STATE_ANGULAR_VELOCITY] += rng.normal(0.0, ANGULAR_VELOCITY_NOISE, 3)
+        *(euler + rng.normal(0.0, orientation, 3)))
+    measured[dynamics.STATE_LINEAR_VELOCITY] += rng.normal(0.0, linear, 3)
+    measured[dynamics.STATE_ANGULAR_VELOCITY] += rng.normal(0.0, angular, 3)
     measured[dynamics.STATE_ROTOR_OFFSET:] = 0.0
     return measured
 

@@ -295,8 +295,9 @@ class RecoveryExecutive:
         active = self._active
         if self.mode == Mode.EXECUTING and active is not None:
             if active.plan.strategy == StrategyKind.MPC:
-                # The NMPC re-solves from the odometry every resolve_period_s, in the current
-                # as estimated now (the same information the replans of the others get).
+                # The NMPC re-solves from the odometry every resolve_period_s; it takes the
+                # current as estimated now if its settings say so (mpc.py: by default it
+                # keeps its plan's estimate, which is what the others' plans fly in too).
                 active.set_current(self.current_estimate())
             flown = None if odometry is None else active.command(now, odometry[1], command)
             if flown is None and now - active.start_s >= active.plan.setup.horizon and \
@@ -415,7 +416,8 @@ class RecoveryExecutive:
 
     def _request(self, now: float, kind: PlanKind, start_s: float, reason: str,
                  prepare: Callable[[], tuple]) -> None:
-        plan = self._plan_with(self.settings)
+        settings = self.settings.for_faults(self.vehicle, self._faults)
+        plan = self._plan_with(settings)
 
         def compute(cancel: threading.Event, progress) -> RecoveryPlan:
             setup, initial = prepare()
@@ -423,7 +425,7 @@ class RecoveryExecutive:
 
         self._requests.append(PlanRequest(
             self._job, kind, start_s, reason, self._cancel, compute,
-            searched=self.settings.searches_policies))
+            searched=settings.searches_policies))
 
     def _start_planning(self, now: float) -> None:
         """Plan from scratch for a new fault set; hold meanwhile."""

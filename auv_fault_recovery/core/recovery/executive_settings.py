@@ -32,10 +32,12 @@ choose from.
 
 import dataclasses
 from dataclasses import dataclass
+import functools
+import importlib.util
 from typing import Callable
 
-from auv_fault_recovery.core.control import StrategyKind
-from auv_fault_recovery.core.model import UncertaintyModel
+from auv_fault_recovery.core.control import FeedbackGains, PlanarAllocation, StrategyKind
+from auv_fault_recovery.core.model import FaultState, UncertaintyModel, VehicleConfig
 from auv_fault_recovery.core.planning import fly_selection, PlannerSettings, portfolio, \
     RecoveryPlan, score_portfolio, SearchSettings
 from auv_fault_recovery.core.recovery.recovery_parameters import default_values, StrategyChoice
@@ -57,6 +59,12 @@ Planner = Callable[..., RecoveryPlan]
 """plan(setup, settings, cancel=, progress=, initial=) -> plan; planner.plan_recovery's form."""
 
 
+@functools.cache
+def nmpc_installed() -> bool:
+    """Return whether CasADi, which the NMPC peer needs, can be imported here."""
+    return importlib.util.find_spec('casadi') is not None
+
+
 @dataclass(frozen=True)
 class ExecutiveSettings:
     """The recovery's settings, from one full, checked set of parameter values."""
@@ -73,6 +81,7 @@ class ExecutiveSettings:
     strategy: StrategyChoice
     uncertainty: UncertaintyModel = UncertaintyModel()
     portfolio_mpc: bool = False
+    mpc_unholdable: bool = False
 
     @property
     def searches_policies(self) -> bool:
@@ -114,7 +123,25 @@ class ExecutiveSettings:
                        thrust_std=v['uncertainty_thrust_std'],
                        added_mass_std=v['uncertainty_added_mass_std'],
                        current_std=v['uncertainty_current_std']),
-                   portfolio_mpc=bool(v['portfolio_mpc']))
+                   portfolio_mpc=bool(v['portfolio_mpc']),
+                   mpc_unholdable=bool(v['mpc_unholdable']))
+
+    def for_faults(self, vehicle: VehicleConfig, faults: FaultState) -> 'ExecutiveSettings':
+        """
+        Return the settings a plan for this fault set runs with.
+
+        Under strategy auto with mpc_unholdable, a fault set whose thrusters cannot hold
+        position (PlanarAllocation.holds_position: a stuck force nothing opposes) flies the
+        NMPC peer, planned to the mission end, when CasADi is there: the vehicle cannot stop,
+        so what counts is where it is at T, which the NMPC re-solves for from every state
+        while the portfolio's plans fly one prediction (the stuck-sway cell, doc/results.md).
+        """
+        if self.strategy != StrategyChoice.AUTO or not self.mpc_unholdable or \
+                not nmpc_installed():
+            return self
+        if PlanarAllocation(vehicle, faults, FeedbackGains().rcond).holds_position:
+            return self
+        return dataclasses.replace(self, strategy=StrategyChoice.MPC)
 
     @property
     def dt(self) -> float:

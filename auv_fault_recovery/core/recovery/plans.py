@@ -69,8 +69,14 @@ class ActivePlan:
         return self._law
 
     def set_current(self, current_ned) -> None:
-        """Give the plan's law the current estimate as it evolves (the NMPC re-solves in it)."""
-        if self.plan.strategy == StrategyKind.MPC:
+        """
+        Give the plan's law the current estimate as it evolves, if it takes it.
+
+        An NMPC re-solves in it only with settings.follow_current_estimate (mpc.py's
+        docstring says why it keeps its plan's estimate by default).
+        """
+        if self.plan.strategy == StrategyKind.MPC and \
+                self.plan.feedback.settings.follow_current_estimate:
             self._current = np.array(current_ned, dtype=float)
             if self._law is not None:
                 self._law.set_current(self._current)

@@ -123,6 +123,11 @@ PARAMETERS: dict[str, tuple] = {
     'portfolio_mpc': (False, 'Rate the NMPC peer in the auto portfolio too (by its proxy: 0.5 '
                       'to 1 s more CPU per plan, over the 1 s budget on 2 cores).', None,
                       False),
+    'mpc_unholdable': (True, 'Under strategy auto, fly the NMPC peer (planned to the mission '
+                       'end) for a fault set whose thrusters cannot hold position (a stuck '
+                       'thruster nothing opposes), where it reaches the goal more often than '
+                       'the portfolio (doc/results.md); without CasADi auto keeps the '
+                       'portfolio.', None, False),
     'uncertainty_damping_std': (0.1, 'Std of the damping factor (around 1) each robustness run '
                                 'of the portfolio draws (core/model/uncertainty.py: 0.8 at 2 '
                                 'sigma).',

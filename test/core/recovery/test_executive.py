@@ -955,31 +955,53 @@ def test_a_fault_after_a_recovery_to_health_starts_afresh() -> None:
     np.testing.assert_array_equal(executive.status(2.0)['current_estimate_ned'], [0.0, 0.0, 0.0])
 
 
-def test_the_nmpc_flies_to_the_mission_end_in_the_current_as_estimated() -> None:
-    # The NMPC strategy: its mission end T is the plan's horizon, and every tick gives it the
-    # executive's current estimate (the information a replan of the others gets); it is never
-    # replanned by period (it re-solves from the odometry itself).
-    executive = started(strategy='mpc', replan_period_s=2.0, horizon_s=8.0)
-    [first] = complete(executive, 0.1)
-    plan = executive.active.plan
-    assert plan.strategy == 'mpc' and plan.feedback.mission_end_s == plan.setup.horizon == 8.0
-    water = np.array([0.0, 0.1, 0.0])
+def fly_nmpc_in_water(executive, first, water) -> list:
+    """Fly the executive's NMPC plan 6 s in a current; return (law's current, estimate) pairs."""
     state, dt, now = rest_state(), executive.settings.dt, 0.0
-    trusted = None
+    seen = []
     while now < first.start_s + 6.0:
         command = executive.tick(now)
         law = executive.active.law
         if law is not None:
-            np.testing.assert_array_equal(law.current_ned, executive.current_estimate()[:2])
-            if trusted is None and np.any(law.current_ned != 0.0):
-                trusted = now
+            seen.append((law.current_ned, executive.current_estimate()[:2]))
         assert not executive.take_requests()
         state = simulate_step(VEHICLE, DEAD, state, command, dt, current_ned=water)
         now += dt
         executive.on_odometry(now, state)
-    assert trusted is not None, 'the estimate never reached the NMPC'
-    assert law.mission_end_s == 8.0
-    assert np.linalg.norm(law.current_ned - water[:2]) < 0.03, law.current_ned
+    return seen
+
+
+def test_the_nmpc_flies_to_the_mission_end_in_its_plans_current() -> None:
+    # The NMPC strategy: its mission end T is the plan's horizon; it keeps the current of its
+    # plan while the executive's estimate moves (mpc.py: following it lost every mismatched
+    # stuck-sway flight); it is never replanned by period (it re-solves from the odometry).
+    executive = started(strategy='mpc', replan_period_s=2.0, horizon_s=8.0)
+    [first] = complete(executive, 0.1)
+    plan = executive.active.plan
+    assert plan.strategy == 'mpc' and plan.feedback.mission_end_s == plan.setup.horizon == 8.0
+    assert not plan.feedback.settings.follow_current_estimate
+    water = np.array([0.0, 0.1, 0.0])
+    seen = fly_nmpc_in_water(executive, first, water)
+    assert seen, 'the NMPC never flew'
+    for law_current, _ in seen:
+        np.testing.assert_array_equal(law_current, plan.feedback.current_ned[:2])
+    assert np.linalg.norm(seen[-1][1] - water[:2]) < 0.03, 'the estimate did not move'
+    assert executive.active.law.mission_end_s == 8.0
+
+
+def test_an_nmpc_set_to_follow_the_estimate_gets_it_every_tick() -> None:
+    # follow_current_estimate: every tick gives the NMPC the executive's estimate.
+    executive = started(strategy='mpc', replan_period_s=2.0, horizon_s=8.0)
+    [first] = complete(executive, 0.1)
+    spec = executive.active.plan.feedback
+    following = dataclasses.replace(spec, settings=dataclasses.replace(
+        spec.settings, follow_current_estimate=True))
+    executive.active.plan = dataclasses.replace(executive.active.plan, feedback=following)
+    water = np.array([0.0, 0.1, 0.0])
+    seen = fly_nmpc_in_water(executive, first, water)
+    for law_current, estimate in seen:
+        np.testing.assert_array_equal(law_current, estimate)
+    assert np.linalg.norm(seen[-1][0] - water[:2]) < 0.03, seen[-1][0]
 
 
 def test_a_refined_fault_estimate_reaches_the_nmpc_at_once() -> None:
@@ -999,3 +1021,30 @@ def test_a_refined_fault_estimate_reaches_the_nmpc_at_once() -> None:
     plan, failure = run_request(executive, update, now)
     assert not failure and plan.strategy == 'mpc' and plan.setup.faults == refined
     assert plan.feedback.mission_end_s == pytest.approx(8.0 - (update.start_s - first.start_s))
+
+
+STUCK_SWAY = FaultState.healthy(N).with_fault(VEHICLE.thruster_names.index('sway'),
+                                              kind='stuck', value=0.3)
+
+
+@pytest.mark.parametrize('faults, unholdable, flown', [
+    (STUCK_SWAY, True, 'mpc'),          # nothing opposes the stuck sway force: the NMPC
+    (STUCK_SWAY, False, 'portfolio'),   # the rule off: the portfolio as for any fault set
+    (DEAD, True, 'portfolio'),          # the thrusters left hold position: the portfolio
+])
+def test_auto_flies_the_nmpc_where_nothing_can_hold_position(faults, unholdable, flown) -> None:
+    pytest.importorskip('casadi')
+    executive = started(faults=faults, strategy='auto', mpc_unholdable=unholdable)
+    [request] = complete(executive, 0.1)
+    plan = executive.active.plan
+    assert (plan.strategy == 'mpc') == (flown == 'mpc'), plan.strategy_label
+    # The NMPC needs no policy search (a token one); the portfolio searched.
+    assert request.searched == (flown == 'portfolio')
+    if flown == 'mpc':
+        assert plan.feedback.mission_end_s == plan.setup.horizon
+
+
+def test_the_nmpc_rule_is_for_auto_only() -> None:
+    for strategy in ('paper', 'paper_refined', 'top1', 'reallocation', 'tracking'):
+        chosen = settings(strategy=strategy, mpc_unholdable=True).for_faults(VEHICLE, STUCK_SWAY)
+        assert chosen.strategy == strategy
