@@ -22,7 +22,7 @@ the ROS-free core.fault_detection.FaultDetector at its stamp (its docstring has 
 a burst after an executor lag is timed as it was taken; duplicated and out-of-order stamps are
 dropped, gaps restart the prediction (counted, throttled warnings). A stamp more than max_gap_s
 ahead of the node clock (when it runs) is dropped as a stamp from the future; stamps more than
-node_main.CLOCK_DISAGREEMENT_S from the node clock either way are warned about once (a wrong
+node_support.CLOCK_DISAGREEMENT_S from the node clock either way are warned about once (a wrong
 use_sim_time, or a /clock that is another vehicle's).
 
 Publishes `thruster_faults` (conversions.fault_state_to_msg: n x 3 rows of efficiency,
@@ -36,6 +36,14 @@ ERROR with the fault kind for an isolated fault; WARN 'not verified' for a thrus
 evidence (barely commanded and silent, or no samples at all) for more than
 verification_timeout_s, with the time since; OK 'healthy' otherwise. Malformed messages get a
 throttled error and are dropped.
+
+A managed node (node_lifecycle.ManagedNode; with the default autostart, active as it starts).
+It monitors only while active: samples that arrive in any other state are not fed to the
+detector (the first after an activation restarts its prediction, as after any gap), and
+`thruster_faults` is a managed publisher, published (the faults known so far) at every
+activation and on every change while active. /diagnostics goes on in every state: while not
+active each thruster's status is STALE 'not monitored: <lifecycle state>', with the key
+lifecycle_state; the verification timeout counts from the activation.
 """
 
 from dataclasses import fields
@@ -45,14 +53,15 @@ from auv_fault_recovery import conversions
 from auv_fault_recovery.core.estimation import CONFIG_RANGES, DetectorConfig, FaultDetector
 from auv_fault_recovery.core.model import default_vehicle_config_path, describe_faults, \
     load_vehicle_config
-from auv_fault_recovery.node_main import clock_disagreement, hardware_prefix, spin_node
+from auv_fault_recovery.node_lifecycle import ManagedNode
+from auv_fault_recovery.node_main import spin_node
+from auv_fault_recovery.node_support import ClockCheck, hardware_prefix
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
@@ -72,7 +81,7 @@ DETECTOR_PARAMETERS = tuple(f.name for f in fields(DetectorConfig))
 VERIFICATION_TIMEOUT_RANGE = (0.1, 3600.0)
 
 
-class FaultMonitorNode(Node):
+class FaultMonitorNode(ManagedNode):
     """Detects and isolates thruster faults; publishes them and per-thruster diagnostics."""
 
     def __init__(self, **kwargs) -> None:
@@ -110,14 +119,14 @@ class FaultMonitorNode(Node):
         self._last_arrival_s: float | None = None      # node clock of the last valid sample
         self._started_s: float | None = None           # node clock of the first diagnostics
         self._dropped = 0                               # duplicates + out of order, logged
-        self._clock_warned = False
+        self._check_clock = ClockCheck(self, 'thruster_state')
 
-        self._faults_pub = self.create_publisher(Float64MultiArray, 'thruster_faults',
-                                                 LATCHED_QOS)
+        # Managed: the faults only while monitoring (published at every activation).
+        self._faults_pub = self.create_lifecycle_publisher(Float64MultiArray, 'thruster_faults',
+                                                           LATCHED_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'thruster_state', self._on_thruster_state,
                                  THRUSTER_STATE_QOS)
-        self._publish_faults()
         self.create_timer(self.get_parameter('diagnostics_period_s').value,
                           self._publish_diagnostics)
         self._ready = True
@@ -173,6 +182,8 @@ class FaultMonitorNode(Node):
     # Each problem logs from its own call site: rclpy throttles per call site.
 
     def _on_thruster_state(self, msg: JointState) -> None:
+        if not self.active:
+            return          # not monitoring (the subscription stays: no rematching)
         try:
             stamp, command, thrust = conversions.thruster_state_from_msg(msg, self._names)
             now = self._now_s()
@@ -209,14 +220,13 @@ class FaultMonitorNode(Node):
                                    f'{describe_faults(faults, self._names)}')
             self._publish_faults()
 
-    def _check_clock(self, stamp: float, now: float) -> None:
-        if self._clock_warned:
-            return
-        warning = clock_disagreement('thruster_state', stamp, now,
-                                     self.get_parameter('use_sim_time').value)
-        if warning is not None:
-            self._clock_warned = True
-            self.get_logger().warn(warning)
+    # Lifecycle ----------------------------------------------------------------------------
+
+    def _start_outputs(self) -> None:
+        """Activate: the faults known so far; the verification timeout counts from now."""
+        self._started_s = None
+        self._last_arrival_s = None
+        self._publish_faults()
 
     # Output -------------------------------------------------------------------------------
 
@@ -227,6 +237,9 @@ class FaultMonitorNode(Node):
     def _publish_diagnostics(self) -> None:
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
+        if not self.active:
+            self._publish_not_monitored(array)
+            return
         # No samples at all is no evidence either, on the node clock (stamps may use another).
         now = self._now_s()
         if self._started_s is None:
@@ -236,7 +249,7 @@ class FaultMonitorNode(Node):
         timeout = self._verification_timeout_s
         for d in self._detector.diagnostics():
             status = DiagnosticStatus()
-            status.name = f'{self.get_fully_qualified_name()}: thruster {d.name}'
+            status.name = self._status_name(d.name)
             since = silent_s if math.isnan(d.since_evidence_s) else d.since_evidence_s + silent_s
             if d.kind != 'healthy':
                 status.level, status.message = DiagnosticStatus.ERROR, d.kind
@@ -245,8 +258,7 @@ class FaultMonitorNode(Node):
                 status.message = f'not verified: no evidence for {since:.1f} s'
             else:
                 status.level, status.message = DiagnosticStatus.OK, d.kind
-            status.hardware_id = f'{hardware_prefix(self.get_namespace())}{self.vehicle.name}/' \
-                f'{d.name}'
+            status.hardware_id = self._hardware_id(d.name)
             values = {
                 'detector_state': d.state,
                 'residual': d.residual, 'threshold': d.threshold, 'expected_thrust': d.expected,
@@ -260,6 +272,22 @@ class FaultMonitorNode(Node):
                              for key, value in values.items()]
             array.status.append(status)
         self._diagnostics_pub.publish(array)
+
+    def _hardware_id(self, thruster: str) -> str:
+        return f'{hardware_prefix(self.get_namespace())}{self.vehicle.name}/{thruster}'
+
+    def _publish_not_monitored(self, array: DiagnosticArray) -> None:
+        """Publish one STALE status per thruster: not monitored in this lifecycle state."""
+        state = self.lifecycle_state
+        for name in self._names:
+            array.status.append(DiagnosticStatus(
+                level=DiagnosticStatus.STALE, name=self._status_name(name),
+                message=f'not monitored: {state}', hardware_id=self._hardware_id(name),
+                values=[KeyValue(key='lifecycle_state', value=state)]))
+        self._diagnostics_pub.publish(array)
+
+    def _status_name(self, thruster: str) -> str:
+        return f'{self.get_fully_qualified_name()}: thruster {thruster}'
 
     @staticmethod
     def _format(value) -> str:

@@ -38,8 +38,16 @@ The true fault is logged, never published: the fault monitor has to find it.
 
 QoS: `odometry` and `thruster_state` are reliable, volatile, keep last 10, which serves reliable
 subscribers (RViz's default) and best-effort ones (sensor data) alike; a `goal` is taken from
-any reliable publisher, volatile or transient local (node_main.subscribe_goals).
+any reliable publisher, volatile or transient local (node_support.subscribe_goals).
 A goal comes in the NED world frame (world_frame) or its ENU twin (world_enu_frame, converted).
+
+A managed node (node_lifecycle.ManagedNode; with the default autostart, active as it starts).
+The simulation runs only while active: the step timer runs from each activation to the next
+deactivation, and `clock`, `odometry`, `thruster_state` and `control_mode` are managed
+publishers. Not active, the vehicle is paused where it was, its sim time stopped; it still takes
+parameters, goals and setpoints (a setpoint's age is sim time, which does not pass). Each
+activation publishes the sim time on `clock` and the control mode (latched), then the steps go
+on from where they stopped.
 """
 
 from dataclasses import replace
@@ -51,7 +59,9 @@ from auv_fault_recovery.core.control import NominalController
 from auv_fault_recovery.core.model import default_vehicle_config_path, dynamics, FaultState, \
     load_vehicle_config, VehicleConfig
 from auv_fault_recovery.core.sim import rollout
-from auv_fault_recovery.node_main import spin_node, subscribe_goals
+from auv_fault_recovery.node_lifecycle import ManagedNode
+from auv_fault_recovery.node_main import spin_node
+from auv_fault_recovery.node_support import subscribe_goals
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
@@ -62,7 +72,6 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
@@ -124,7 +133,7 @@ def truth_model(vehicle: VehicleConfig, damping_scale: float,
                         for t in vehicle.thrusters))
 
 
-class MockVehicleNode(Node):
+class MockVehicleNode(ManagedNode):
     """Simulated vehicle: takes thruster commands, applies injected faults, publishes its state."""
 
     def __init__(self, **kwargs) -> None:
@@ -165,32 +174,32 @@ class MockVehicleNode(Node):
         self._fault_start_ns = 0
         self._setpoint: np.ndarray | None = None
         self._setpoint_ns = 0
-        self._mode: ControlMode | None = None
+        self._mode = ControlMode.NOMINAL                # published at the activation
         self._apply_all()
 
         if self.get_parameter('use_sim_time').value:
             self.get_logger().warn('use_sim_time is true, but this node is the clock source: '
                                    'its timers run on the steady clock and stamps on its '
                                    'own sim time')
-        self._odometry_pub = self.create_publisher(Odometry, 'odometry', STATE_QOS)
-        self._thruster_state_pub = self.create_publisher(JointState, 'thruster_state', STATE_QOS)
-        self._mode_pub = self.create_publisher(String, 'control_mode', LATCHED_QOS)
+        # Managed, all of them: nothing leaves a paused vehicle.
+        self._odometry_pub = self.create_lifecycle_publisher(Odometry, 'odometry', STATE_QOS)
+        self._thruster_state_pub = self.create_lifecycle_publisher(JointState, 'thruster_state',
+                                                                   STATE_QOS)
+        self._mode_pub = self.create_lifecycle_publisher(String, 'control_mode', LATCHED_QOS)
         # Relative: /clock at the root namespace, <namespace>/clock under one (one clock per
         # vehicle; two mocks on one /clock made every monitor drop stamps, issue #31).
-        self._clock_pub = self.create_publisher(ClockMsg, 'clock', CLOCK_QOS) \
+        self._clock_pub = self.create_lifecycle_publisher(ClockMsg, 'clock', CLOCK_QOS) \
             if self.get_parameter('publish_clock').value else None
         self.create_subscription(Float64MultiArray, 'thruster_setpoints', self._on_setpoints,
                                  SETPOINT_QOS)
         subscribe_goals(self, self._on_goal)     # any reliable publisher
-        self._set_mode(ControlMode.NOMINAL)
-        if self._clock_pub is not None:
-            self._clock_pub.publish(ClockMsg(clock=_stamp(0)))
 
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._rate_check_ns = self._wall_clock.now().nanoseconds
         self._rate_check_steps = 0
         self._timer = self.create_timer(self._timer_period_s(), self._tick,
                                         clock=self._wall_clock)
+        self._timer.cancel()        # runs while active (_start_outputs)
         self._ready = True
         self.get_logger().info(
             f'mock vehicle {self.vehicle.name!r}: {n} thrusters {self.vehicle.thruster_names}, '
@@ -396,6 +405,23 @@ class MockVehicleNode(Node):
             self._goal = goal
             self._controller.reset()
             self.get_logger().info(f'goal from topic: {goal.tolist()}')
+
+    # Lifecycle ----------------------------------------------------------------------------
+
+    def _start_outputs(self) -> None:
+        """Activate: the sim time and the control mode, then the steps go on."""
+        if self._clock_pub is not None:
+            self._clock_pub.publish(ClockMsg(clock=_stamp(self._steps * self._step_ns)))
+        self._mode_pub.publish(String(data=str(self._mode)))
+        self.get_logger().info(f'control mode: {self._mode}')
+        self._restart_rate_check()      # the pause is no missed real-time factor
+        self._timer.reset()
+
+    def _stop_outputs(self) -> None:
+        """Deactivate: pause the simulation (no step, so nothing is published)."""
+        self._timer.cancel()
+        self.get_logger().info(f'simulation paused at sim time '
+                               f'{self._steps * self._step_ns * 1e-9:.2f} s')
 
     # Simulation ---------------------------------------------------------------------------
 

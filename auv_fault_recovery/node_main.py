@@ -22,16 +22,23 @@ anywhere: in the imports, in rclpy.init, in the node's constructor, while it spi
 inside destroy_node (where the KeyboardInterrupt of the former handler left a traceback and exit
 code -2, issue #12).
 
-So no handler here raises (but in before_spin, below). Before rclpy.init (the imports, which
-can take seconds) there is nothing to shut down, and a stop signal exits 0 at once. After it,
-SIGINT and SIGTERM only set a stop request (`stop_requested`);
+So no handler here raises (but in a node's preparation, below). Before rclpy.init (the
+imports, which can take seconds) there is nothing to shut down, and a stop signal exits 0 at
+once. After it, SIGINT and SIGTERM only set a stop request (`stop_requested`);
 rclpy's own handlers, which rclpy.init installs for both signals on top of ours (they call the
 previous handler first), shut the context down and wake the executor, so rclpy.spin returns.
-spin_node checks the request before rclpy.init, before the node is made and before it spins;
-a constructor that fails after a signal (rclpy refuses to create entities on a context that is
-shut down) is the stop, not an error. The one long step before spinning, before_spin (the
-recovery node's warm-up: 28 s of CPU compiling its kernels on a cold numba cache), is abandoned
-at a stop signal: the handler raises there, once (issue #32: waiting for it fired the watchdog).
+spin_node checks the request before rclpy.init, before the node is made, before it starts it
+and before it spins; a constructor or a start that fails after a signal (rclpy refuses to
+create entities, or to publish a transition, on a context that is shut down) is the stop, not
+an error.
+
+The nodes are managed (node_lifecycle.ManagedNode): spin_node calls node.start(), which with
+`autostart` true configures and activates the node before it spins; with autostart false it
+spins unconfigured and `ros2 lifecycle set` drives it. The one long step, a node's preparation
+in its configure transition (the recovery node's warm-up: 28 s of CPU compiling its kernels on
+a cold numba cache), runs through run_abandonable, wherever the transition comes from (start(),
+or the change_state service while the node spins; both in the main thread): it is abandoned at
+a stop signal, the handler raises there, once (issue #32: waiting for it fired the watchdog).
 Once the node is destroyed both signals are ignored:
 Python resets a signal with a Python handler to its default (terminate) while it finalises,
 and a second SIGINT landing there would end the process with -2.
@@ -40,17 +47,13 @@ The console scripts should point here (`mock_vehicle_node = auv_fault_recovery.n
 mock_vehicle_node`, ...): this module imports nothing heavy, so the handlers are in place
 within milliseconds of the interpreter's start, before numpy, numba and rclpy are imported;
 the node's module is imported afterwards. Only a signal during the interpreter's own start-up,
-before any code of this package runs, still ends the process the default way.
+before any code of this package runs, still ends the process the default way. (The nodes'
+helpers are in node_support, their lifecycle in node_lifecycle: both import rclpy.)
 
 A watchdog backs this up and should never fire: SHUTDOWN_GRACE_S after a stop signal it prints
 WATCHDOG_LINE and every thread's traceback to stderr and exits WATCHDOG_EXIT_CODE, never 0
 (the tests fail on that line; HANG_ENV makes the shutdown hang to test that). SIGUSR1 prints
 every thread's traceback at any time.
-
-Also here, for the same three nodes, small helpers that import nothing at module level: the
-warning for stamps on another clock (clock_disagreement), the namespace as a hardware id
-(hardware_prefix), and the goal subscriptions every reliable publisher reaches
-(subscribe_goals).
 """
 
 import importlib
@@ -60,91 +63,24 @@ import sys
 from typing import Callable, TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from rclpy.node import Node
+    from auv_fault_recovery.node_lifecycle import ManagedNode
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 SHUTDOWN_GRACE_S = 5.0    # launch escalates to SIGTERM after 5 s and to SIGKILL after 10 s
 SPIN_WAKE_S = 0.2         # wall s: the longest wait of the executor before it looks again
 # Plain flags, no threading.Event: a second signal can run its handler inside the first one's,
 # and Event.set() would then wait forever on the lock the first one holds.
-# starting: until rclpy.init, nothing to release; warming_up: in before_spin (see spin_node).
-_flags = {'stop': False, 'starting': False, 'warming_up': False}
+# starting: until rclpy.init, nothing to release; warming_up: in run_abandonable; installed:
+# install_signal_handlers ran (only then may the handler raise in run_abandonable).
+_flags = {'stop': False, 'starting': False, 'warming_up': False, 'installed': False}
 WATCHDOG_LINE = 'shutdown did not finish within'   # the tests fail when a node prints it
 WATCHDOG_EXIT_CODE = 70                             # EX_SOFTWARE: never the 0 of a clean stop
 DUMP_SIGNAL = signal.SIGUSR1                       # prints every thread's traceback to stderr
 HANG_ENV = 'AUV_FAULT_RECOVERY_TEST_HANG_IN_SHUTDOWN'
 
 
-# A stamp this far from the node's clock is on another clock: wall time against sim time
-# (1.8e9 s apart), or the clock of another vehicle (a shared /clock). Far above a stamp's normal
-# age (the 0.5 s of max_gap_s; 1 s of executor lag at 10x real time).
-CLOCK_DISAGREEMENT_S = 10.0
-
-
-def clock_disagreement(topic: str, stamp_s: float, now_s: float,
-                       use_sim_time: bool) -> str | None:
-    """
-    Return the warning for stamps on another clock than the node's, or None when they agree.
-
-    None too while the node clock has not started (sim time before the first /clock message).
-    The nodes log it once: a wrong clock source is a set-up error, not a per-message one.
-    """
-    if now_s <= 0.0 or abs(stamp_s - now_s) <= CLOCK_DISAGREEMENT_S:
-        return None
-    if use_sim_time:
-        hint = ('this node runs on sim time from /clock: is /clock the clock of this vehicle? '
-                'Under a namespace the mock vehicle publishes <namespace>/clock; remap the '
-                'nodes of that vehicle to it (-r /clock:=<namespace>/clock, as the launch file '
-                'does)')
-    else:
-        hint = ('this node runs on wall time (use_sim_time false): with the mock vehicle as '
-                'the clock source set use_sim_time true (the shipped params files do)')
-    return (f'{topic} stamps ({stamp_s:.3f} s) are {abs(stamp_s - now_s):.1f} s from this '
-            f"node's clock ({now_s:.3f} s): {hint}. Warned once.")
-
-
-def hardware_prefix(namespace: str) -> str:
-    """Return the namespace as a hardware id prefix: 'auv1/' for '/auv1', '' at the root."""
-    stripped = namespace.strip('/')
-    return f'{stripped}/' if stripped else ''
-
-
-def subscribe_goals(node: 'Node', callback: Callable[[object], None]) -> None:
-    """
-    Subscribe the node to `goal` (geometry_msgs/PointStamped) for every kind of reliable publisher.
-
-    Two subscriptions, one callback: reliable + volatile takes a goal from any reliable
-    publisher, volatile (`ros2 topic pub`'s default) or transient local; reliable + transient
-    local (depth 1) also takes a latched publisher's last goal when it was published before
-    this node matched, which a volatile subscription never gets (a latched goal sent once at
-    start-up, as the demo does). A latched goal reaches both: a message equal to the last one
-    taken is dropped. The second subscription's incompatible-QoS event with volatile
-    publishers is expected, so it is not logged (rclpy's default warns on every one).
-    """
-    from geometry_msgs.msg import PointStamped
-    from rclpy.event_handler import SubscriptionEventCallbacks
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    last: list = [None]
-
-    def on_goal(msg: PointStamped) -> None:
-        key = (msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec,
-               msg.point.x, msg.point.y, msg.point.z)
-        if key == last[0]:
-            return
-        last[0] = key
-        callback(msg)
-
-    node.create_subscription(PointStamped, 'goal', on_goal, QoSProfile(
-        depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
-    node.create_subscription(PointStamped, 'goal', on_goal, QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL),
-        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda event: None))
-
-
 class _StopWhileWarmingUp(BaseException):
-    """A stop signal during before_spin: raised once by the handler, caught by spin_node."""
+    """A stop signal in run_abandonable's work: raised once by the handler, caught there."""
 
 
 def _on_stop_signal(signum: int, frame) -> None:
@@ -176,6 +112,7 @@ def install_signal_handlers() -> None:
     """
     if not _flags['stop']:
         _flags['starting'] = True
+    _flags['installed'] = True
     for signum in STOP_SIGNALS:
         signal.signal(signum, _on_stop_signal)
 
@@ -229,33 +166,36 @@ def _hang_if_asked() -> None:
         threading.Event().wait()
 
 
-def _warm_up(node: 'Node', before_spin: Callable[['Node'], None]) -> bool:
+def run_abandonable(work: Callable[[], None]) -> bool:
     """
-    Run before_spin(node), abandoned at a stop signal; return False if a stop came first.
+    Run work() (a node's preparation), abandoned at a stop signal; return False if it was.
 
-    A stop signal in before_spin raises _StopWhileWarmingUp (once) wherever it runs; the flag is
-    set and cleared inside the outer try, so the exception never escapes it. Exceptions of
-    before_spin's own that follow a stop are the stop too, as for the constructor.
+    A stop signal during work() raises _StopWhileWarmingUp (once) wherever it runs; the flag is
+    set and cleared inside the outer try, so the exception never escapes it. False too when
+    the stop came before (work() is not started) or during work() without interrupting it.
+    work()'s own exceptions propagate (the caller tells a stop's from a real failure). Only in
+    the main thread of a process whose handlers install_signal_handlers put in place (the
+    nodes' main()): elsewhere (a node made in process, a transition in another thread) the
+    handler cannot raise in work(), which simply runs, and the result is True.
     """
-    import rclpy
+    import threading
 
+    if not _flags['installed'] or threading.current_thread() is not threading.main_thread():
+        work()
+        return True
     try:
         try:
             _flags['warming_up'] = True
             if not stop_requested():
-                before_spin(node)
+                work()
         finally:
             _flags['warming_up'] = False
     except _StopWhileWarmingUp:
         return False
-    except Exception:  # noqa: B902 - only when the stop shut the context down under it
-        if not (stop_requested() or not rclpy.ok()):
-            raise
-        return False
     return not stop_requested()
 
 
-def _spin_until_stop(node: 'Node') -> None:
+def _spin_until_stop(node: 'ManagedNode') -> None:
     """
     Spin the node until a stop signal or the context's shutdown, waking at least every SPIN_WAKE_S.
 
@@ -280,14 +220,15 @@ def _ignore_signals() -> None:
         signal.signal(signum, signal.SIG_IGN)
 
 
-def spin_node(make_node: Callable[[], 'Node'], args: list[str] | None = None,
-              before_spin: Callable[['Node'], None] | None = None) -> None:
+def spin_node(make_node: Callable[[], 'ManagedNode'], args: list[str] | None = None) -> None:
     """
-    Create the node, spin it until a stop signal or an external shutdown, shut down in order.
+    Create the node, start it, spin it until a stop signal or an external shutdown, shut down.
 
-    Returns normally (exit code 0) however many SIGINT and SIGTERM arrive, and wherever.
-    An exception that is not caused by the stop (the context shut down under a constructor or
-    a callback) propagates.
+    The start is the node's start(): with autostart, configure (the recovery node's warm-up,
+    abandoned at a stop signal) and activate; without, nothing (the node waits unconfigured
+    for `ros2 lifecycle set`). Returns normally (exit code 0) however many SIGINT and SIGTERM
+    arrive, and wherever. An exception that is not caused by the stop (the context shut down
+    under a constructor, a start or a callback) propagates.
     """
     install_signal_handlers()
     if stop_requested():
@@ -309,7 +250,13 @@ def spin_node(make_node: Callable[[], 'Node'], args: list[str] | None = None,
             if not (stop_requested() or not rclpy.ok()):
                 raise
             return
-        if before_spin is not None and not _warm_up(node, before_spin):
+        if stop_requested():
+            return
+        try:
+            node.start()
+        except Exception:  # noqa: B902 - only when the stop shut the context down under it
+            if not (stop_requested() or not rclpy.ok()):
+                raise
             return
         if stop_requested():
             return

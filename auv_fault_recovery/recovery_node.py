@@ -24,11 +24,24 @@ every control tick, the status, the plan, its setpoints as a trajectory_msgs/Joi
 its predicted path, the recovery state on /diagnostics, and measures the node clock's rate
 against the wall (the executive scales its wall-clock lead by it).
 
+A managed node (node_lifecycle.ManagedNode): configure compiles the rollout kernels (_prepare,
+the warm-up), so the node is inactive only once they are ready and active after; with the
+default autostart, node_main does both before the node spins. Only while active does it plan
+and command: thruster_setpoints, recovery/plan, recovery/path and recovery/trajectory are
+managed publishers. While not active it takes odometry and goals as ever, and remembers the
+last fault set without acting on it; activate plans for that fault set (with a hold, as for a
+new fault), deactivate cancels a running search and stops commanding, zero thrust the last
+command (the executive is told all healthy; the fault set is kept for the next activation).
+recovery/status and /diagnostics go on in every state: the status carries `lifecycle_state`,
+and while not active its reason says so (and the faults are those remembered); the diagnostic
+status is then WARN.
+
 Besides the executive's parameters (core/recovery/recovery_parameters.py) the node declares its
 frames (world_frame, NED; world_enu_frame, its ENU twin, in which a goal is converted) and
 refuses an NMPC strategy when CasADi is not installed (it is optional: no rosdep key).
 """
 
+import contextlib
 import importlib.util
 import math
 import threading
@@ -44,8 +57,9 @@ from auv_fault_recovery.core.recovery import ActivePlan, check_parameters, choos
     coerce_value, ExecutiveSettings, LogEvent, LogLevel, Mode, PARAMETERS, PlanAdopted, \
     PlanRequest, RecoveryExecutive, run_request, StatusChanged, StrategyChoice
 from auv_fault_recovery.core.sim import CompiledStep, RolloutSetup
-from auv_fault_recovery.node_main import clock_disagreement, hardware_prefix, spin_node, \
-    subscribe_goals
+from auv_fault_recovery.node_lifecycle import ManagedNode
+from auv_fault_recovery.node_main import spin_node
+from auv_fault_recovery.node_support import ClockCheck, hardware_prefix, subscribe_goals
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, PoseStamped
@@ -53,7 +67,6 @@ from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, \
     SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -94,7 +107,7 @@ def _descriptor(name: str, default: Any, description: str, bounds, read_only: bo
     return descriptor
 
 
-class RecoveryNode(Node):
+class RecoveryNode(ManagedNode):
     """Searches for a recovery policy after a fault and commands the remaining thrusters."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -136,18 +149,22 @@ class RecoveryNode(Node):
             self._load_plan_library(self._values['plan_library_file'])
         self._last_status_wall = 0.0
         self._closing = threading.Event()           # set by destroy_node: workers go quiet
-        self._clock_warned = False
+        self._clock_check = ClockCheck(self, 'odometry')
+        # The last fault set received, in any state: the executive gets it only while active.
+        self._faults_seen = FaultState.healthy(self._n)
         # Fixed names: a worker may publish while the node is being destroyed (then silently).
         self._diagnostic_name = f'{self.get_fully_qualified_name()}: recovery'
         self._hardware_id = f'{hardware_prefix(self.get_namespace())}{self._vehicle.name}'
 
-        self._setpoints_pub = self.create_publisher(Float64MultiArray, 'thruster_setpoints',
-                                                    COMMANDS)
+        # Managed: silent unless active, whichever thread publishes.
+        self._setpoints_pub = self.create_lifecycle_publisher(
+            Float64MultiArray, 'thruster_setpoints', COMMANDS)
+        self._plan_pub = self.create_lifecycle_publisher(String, 'recovery/plan', LATCHED)
+        self._path_pub = self.create_lifecycle_publisher(Path, 'recovery/path', LATCHED)
+        self._trajectory_pub = self.create_lifecycle_publisher(
+            JointTrajectory, 'recovery/trajectory', LATCHED)
+        # In every state: they say which one it is.
         self._status_pub = self.create_publisher(String, 'recovery/status', LATCHED)
-        self._plan_pub = self.create_publisher(String, 'recovery/plan', LATCHED)
-        self._path_pub = self.create_publisher(Path, 'recovery/path', LATCHED)
-        self._trajectory_pub = self.create_publisher(JointTrajectory, 'recovery/trajectory',
-                                                     LATCHED)
         # Absolute, as diagnostic_updater's: the statuses carry the node's full name.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Odometry, 'odometry', self._on_odometry,
@@ -213,8 +230,9 @@ class RecoveryNode(Node):
             return
         state = np.concatenate([position, quaternion, velocity, np.zeros(self._n)])
         now, wall = self._now_s(), time.monotonic()
-        if not self._clock_warned:
-            self._check_clock(msg, now)
+        if not self._clock_check.warned:
+            with contextlib.suppress(ValueError):       # an invalid stamp: no clock to compare
+                self._clock_check(conversions.stamp_seconds(msg.header.stamp), now)
         with self._lock:
             self._clock_samples.append((wall, now))
             while len(self._clock_samples) > 2 and \
@@ -244,20 +262,76 @@ class RecoveryNode(Node):
             self.get_logger().error(f'ignoring thruster_faults: {error}',
                                     throttle_duration_sec=2.0)
             return
+        changed = faults != self._faults_seen
+        self._faults_seen = faults
+        if not self.active:
+            if changed:         # remembered for the activation; the status shows it
+                self.get_logger().warn(
+                    f'fault set {self._fault_kinds(faults) or "all healthy"} received while '
+                    f'{self.lifecycle_state}: planned for once the node is activated')
+                self._publish_status(force=True)
+            return
         with self._lock:
             self._executive.on_faults(self._now_s(), faults)
         self._drain()
 
-    def _check_clock(self, msg: Odometry, now: float) -> None:
-        try:
-            stamp = conversions.stamp_seconds(msg.header.stamp)
-        except ValueError:
+    def _fault_kinds(self, faults: FaultState) -> dict:
+        return {self._vehicle.thruster_names[i]: faults.kind(i) for i in range(self._n)
+                if faults.kind(i) != 'healthy'}
+
+    # Lifecycle --------------------------------------------------------------------------
+    def _prepare(self) -> None:
+        """Configure: compile the rollout kernels (warm_up's work), then the node is ready."""
+        self.get_logger().info('compiling the rollout kernels (tens of seconds on a cold numba '
+                               'cache)')
+        start = time.monotonic()
+        self._compile_kernels()
+        self.get_logger().info(f'rollout kernels ready in {time.monotonic() - start:.1f} s')
+
+    def _start_outputs(self) -> None:
+        """Activate: plan for the fault set remembered while not active (the control tick runs)."""
+        if self._faults_seen.is_healthy:
             return
-        warning = clock_disagreement('odometry', stamp, now,
-                                     self.get_parameter('use_sim_time').value)
-        if warning is not None:
-            self._clock_warned = True
-            self.get_logger().warn(warning)
+        with self._lock:
+            self._executive.on_faults(self._now_s(), self._faults_seen)
+        self._drain()
+
+    def _stop_outputs(self) -> None:
+        """
+        Deactivate: cancel a running search and stop commanding; the fault set stays remembered.
+
+        The executive is told all healthy (it cancels the job and goes idle); what it says about
+        that (a fault set 'changed' to healthy) is not true of the vehicle, so it is dropped.
+        The last command is zero thrust, as nav2's controller server publishes a zero velocity
+        when it is deactivated: the vehicle would fly the last setpoint until its timeout.
+        """
+        with self._lock:
+            if self._executive.faults.is_healthy:
+                return          # idle: it commanded nothing
+            self._executive.on_faults(self._now_s(), FaultState.healthy(self._n))
+            self._executive.take_events()
+            self._executive.take_requests()
+        self._publish(self._setpoints_pub,
+                      conversions.array_msg(np.zeros(self._n), self._vehicle.thruster_names))
+        self.get_logger().info('deactivated: the search is cancelled and zero thrust commanded, '
+                               'then nothing; the fault set '
+                               f'{self._fault_kinds(self._faults_seen)} is planned for again on '
+                               'activation')
+
+    def _report_state(self) -> None:
+        self._publish_status(force=True)
+
+    def _status_payload(self, payload: dict) -> dict:
+        """Return the executive's status with the lifecycle state (and, not active, why idle)."""
+        state = self.lifecycle_state
+        payload['lifecycle_state'] = state
+        if state != 'active':
+            faults = self._faults_seen
+            payload['faults'] = [faults.kind(i) for i in range(self._n)]
+            kinds = self._fault_kinds(faults)
+            payload['reason'] = f'node {state}: not commanding' + (
+                f'; fault set {kinds} to plan for once active' if kinds else '')
+        return payload
 
     # Executive outputs ------------------------------------------------------------------
     def clock_rate(self) -> float:
@@ -314,6 +388,8 @@ class RecoveryNode(Node):
         self._drain()
 
     def _control_step(self) -> None:
+        if not self.active:
+            return
         now = self._now_s()
         with self._lock:
             command = self._executive.tick(now)
@@ -331,7 +407,7 @@ class RecoveryNode(Node):
                     'status_rate_hz']:
                 return
             self._last_status_wall = wall
-            payload = self._executive.status(self._now_s())
+            payload = self._status_payload(self._executive.status(self._now_s()))
         self._publish(self._status_pub, conversions.json_msg(payload))
         if force:
             self._publish_diagnostics(payload)
@@ -342,11 +418,13 @@ class RecoveryNode(Node):
             return
         if payload is None:
             with self._lock:
-                payload = self._executive.status(self._now_s())
+                payload = self._status_payload(self._executive.status(self._now_s()))
         status = DiagnosticStatus(name=self._diagnostic_name, hardware_id=self._hardware_id)
         mode = Mode(payload['state'])
         reason = payload.get('reason') or ''
-        status.level = MODE_LEVELS[mode]
+        # Not active: no recovery for a fault, whatever the mode says.
+        status.level = MODE_LEVELS[mode] if payload['lifecycle_state'] == 'active' else \
+            DiagnosticStatus.WARN
         status.message = f'{mode}: {reason}' if reason else str(mode)
         distance = payload['distance_to_goal_m']
         # strategy: what flies, labelled as in recovery/plan; 'none' before the first plan.
@@ -356,7 +434,8 @@ class RecoveryNode(Node):
                   'distance_to_goal_m': 'nan' if math.isnan(distance) else f'{distance:.3f}',
                   'reason': reason,
                   'faults': ','.join(payload['faults']),
-                  'replans': str(payload['replans'])}
+                  'replans': str(payload['replans']),
+                  'lifecycle_state': payload['lifecycle_state']}
         status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -414,7 +493,16 @@ class RecoveryNode(Node):
         stamp = Time(sec=stamp_ns // 10 ** 9, nanosec=stamp_ns % 10 ** 9)
         return conversions.trajectory_msg(names, positions, setup.dt, stamp)
 
-    def warm_up(self) -> None:
+    def warm_up(self) -> bool:
+        """
+        Bring the node up in process: configure (compile the kernels) and activate it.
+
+        For nodes made in process (tests, benchmarks), which node_main does not start; whatever
+        autostart says. Return True once active.
+        """
+        return self.bring_up()
+
+    def _compile_kernels(self) -> None:
         """
         Compile (or load from numba's cache) every rollout kernel now, in the main thread.
 
@@ -469,7 +557,7 @@ def _nmpc_unavailable(values: dict) -> str | None:
 
 def main(args: list[str] | None = None) -> None:
     """Run the node until SIGINT or an external shutdown, then shut down in order."""
-    spin_node(RecoveryNode, args, before_spin=lambda node: node.warm_up())
+    spin_node(RecoveryNode, args)
 
 
 if __name__ == '__main__':

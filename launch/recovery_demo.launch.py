@@ -32,7 +32,16 @@ The arguments are nav2 bringup's (`ros2 launch auv_fault_recovery recovery_demo.
   vehicle_config     the vehicle model YAML every node reads (default config/girona500.yaml);
   log_level          the nodes' log level (debug, info, warn, error, fatal);
   use_mock_vehicle   start the mock vehicle (false: a real vehicle provides odometry,
-                     thruster_state and takes thruster_setpoints).
+                     thruster_state and takes thruster_setpoints);
+  autostart          the nodes' `autostart` (nav2 bringup's name): true, each node configures
+                     and activates itself as it starts (the recovery node is active once its
+                     kernels are compiled); false, they wait unconfigured for `ros2 lifecycle
+                     set <node> configure` and `activate` (or a lifecycle manager's).
+
+The three nodes are managed (lifecycle) nodes, but this file starts them as launch_ros
+Nodes, not LifecycleNodes: no lifecycle manager or launch event handler drives them here, the
+nodes' own autostart does. With autostart:=false a user's lifecycle manager can take over
+(nav2_lifecycle_manager with bond_timeout 0: these nodes make no bond; doc/ros.md).
 """
 
 import os
@@ -72,6 +81,7 @@ def _nodes(context: LaunchContext) -> list:
         raise ValueError(f'launch argument log_level must be one of {LOG_LEVELS}, got '
                          f'{log_level!r}')
     use_sim_time = _flag(context, 'use_sim_time')
+    autostart = _flag(context, 'autostart')
     nodes = []
     for name in NODES:
         if name == 'mock_vehicle_node' and not _flag(context, 'use_mock_vehicle'):
@@ -82,7 +92,8 @@ def _nodes(context: LaunchContext) -> list:
         sim_time = use_sim_time and name != 'mock_vehicle_node'
         nodes.append(Node(
             package=PACKAGE, executable=name, name=name, namespace=namespace, output='screen',
-            parameters=[*files, {'vehicle_config': vehicle, 'use_sim_time': sim_time}],
+            parameters=[*files, {'vehicle_config': vehicle, 'use_sim_time': sim_time,
+                                 'autostart': autostart}],
             remappings=[('/clock', _clock_topic(namespace))],
             arguments=['--ros-args', '--log-level', log_level]))
     return nodes
@@ -116,5 +127,8 @@ def generate_launch_description() -> LaunchDescription:
                               description=f'Log level of the nodes, one of {LOG_LEVELS}'),
         DeclareLaunchArgument('use_mock_vehicle', default_value='true',
                               description='Start the mock vehicle (false: a real vehicle)'),
+        DeclareLaunchArgument('autostart', default_value='true',
+                              description='Configure and activate the (managed) nodes as they '
+                              'start (false: they wait for `ros2 lifecycle set`)'),
     ]
     return LaunchDescription([*arguments, OpaqueFunction(function=_nodes)])

@@ -26,7 +26,7 @@ import importlib.util
 from pathlib import Path
 
 from auv_fault_recovery import conversions
-from auv_fault_recovery.node_main import clock_disagreement, CLOCK_DISAGREEMENT_S, \
+from auv_fault_recovery.node_support import clock_disagreement, CLOCK_DISAGREEMENT_S, \
     hardware_prefix
 from builtin_interfaces.msg import Time
 from node_process import get_parameter, namespace_for, NodeProcess
@@ -40,7 +40,7 @@ WAIT_S = 30.0
 LAUNCH_FILE = REPO_ROOT / 'launch' / 'recovery_demo.launch.py'
 LAUNCH_ARGUMENTS = {'namespace', 'use_sim_time', 'params_file', 'mock_vehicle_params_file',
                     'fault_monitor_params_file', 'recovery_params_file', 'vehicle_config',
-                    'log_level', 'use_mock_vehicle'}
+                    'log_level', 'use_mock_vehicle', 'autostart'}
 PARAMS_FILES = ('mock_vehicle.yaml', 'fault_monitor.yaml', 'recovery.yaml')
 
 
