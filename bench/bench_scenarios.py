@@ -84,8 +84,9 @@ USABLE_FAULTS = ('partial', 'inverted')     # the faulty thruster still obeys, s
 
 def scenario_key(row: dict) -> tuple:
     """Return a row's matrix scenario (everything but the method)."""
-    return tuple(row[k] for k in ('fault_type', 'fault_value', 'thruster', 'start', 'goal_x',
-                                  'goal_y', 'condition', 'variant', 'seed'))
+    return tuple(row.get(k, '') for k in ('fault_type', 'fault_value', 'thruster', 'faults',
+                                          'start', 'goal_x', 'goal_y', 'condition', 'variant',
+                                          'seed'))
 
 
 def first_plan_errors(rows, keep) -> list:

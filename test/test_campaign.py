@@ -106,6 +106,38 @@ def test_bad_campaigns_are_rejected_with_the_reason(change, message) -> None:
         campaign_config_from_dict(small_campaign(**change), NAMES)
 
 
+def test_a_fault_with_further_faults_expands_into_classes_of_its_own() -> None:
+    # A double fault in the same step and a later second failure; crossed with the thruster
+    # the further fault names, the scenario is skipped (one thruster cannot fail twice).
+    faults = [{'type': 'dead', 'also': [{'thruster': 'sway', 'type': 'partial', 'value': 0.5}]},
+              {'type': 'dead', 'also': [{'thruster': 1, 'type': 'dead', 'delay_s': 20.0}]}]
+    specs = specs_of(small_campaign(faults=faults, conditions={'nominal': {}}, seeds=1))
+    together = [s for s in specs if s.fault.also[0][1] == 'sway']
+    later = [s for s in specs if s.fault.also[0][1] == 'surge_starboard']
+    assert {s.thruster_name for s in together} == {'surge_port'}        # sway + sway skipped
+    assert {s.thruster_name for s in later} == {'surge_port', 'sway'}
+    assert together[0].scenario_class == 'double dead+partial / rest / nominal'
+    assert later[0].scenario_class == 'later dead+dead / rest / nominal'
+    assert together[0].scenario_kwargs()['more_faults'] == ((4, 'partial', 0.5, 0.0),)
+    assert later[0].table_fields()['faults'] == 'surge_port dead + surge_starboard dead @ 20 s'
+    assert '+sway.partial-' in together[0].scenario_id
+    # A single fault's scenario has no more_faults: its id is what it was.
+    single = specs_of(small_campaign(conditions={'nominal': {}}, seeds=1))[0]
+    assert 'more_faults' not in single.scenario_kwargs()
+
+
+@pytest.mark.parametrize('also, message', [
+    ([{'type': 'dead'}], 'further fault'),
+    ([{'thruster': 'rudder', 'type': 'dead'}], 'thruster'),
+    ([{'thruster': 'sway', 'type': 'dead', 'delay_s': -1.0}], 'delay_s'),
+    ([{'thruster': 'sway', 'type': 'melted'}], 'fault type'),
+])
+def test_bad_further_faults_are_rejected(also, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        campaign_config_from_dict(small_campaign(faults=[{'type': 'dead', 'also': also}]),
+                                  NAMES)
+
+
 def test_unknown_method_of_the_flight_is_rejected() -> None:
     with pytest.raises(ValueError, match='no method'):
         specs_of(small_campaign(methods=['recovery', 'mpc']))

@@ -480,10 +480,18 @@ def test_a_second_failure_replans_and_an_unsteerable_one_fails_safe(probe, recov
     assert status.wait_for(lambda _: states(status)[-1] == 'executing', 60.0)
     vehicle.publish_faults(second.with_fault(4, kind='dead'))   # one thruster left: unsteerable
     assert status.wait_for(lambda _: states(status)[-1] == 'failed', 30.0)
-    assert 'infeasible' in statuses(status)[-1]['reason']
+    reason = statuses(status)[-1]['reason']
+    assert 'infeasible' in reason and 'lost directions' in reason
+    assert 'fallback (surface): surfacing at 0.1 m/s' in reason      # the default fallback
+    # The fallback at topic level: no horizontal thrust; the vertical thrusters take the
+    # vehicle up (the depth reference rising above the 5 m it reports).
     count = len(setpoints.snapshot())
     assert setpoints.wait_for_count(count + 3, 10.0)
-    assert all(np.all(np.array(m.data) == 0.0) for m in setpoints.snapshot()[count:])
+    sent = np.array([m.data for m in setpoints.snapshot()[count:]])
+    horizontal = list(VEHICLE.indices_in_group('horizontal'))
+    vertical = list(VEHICLE.indices_in_group('vertical'))
+    np.testing.assert_array_equal(sent[:, horizontal], 0.0)
+    assert np.any(sent[:, vertical] != 0.0)
 
 
 def test_a_plan_library_file_warm_starts_and_a_bad_one_is_reported(tmp_path, ros_context):

@@ -22,6 +22,10 @@ condition x variant (recovery-parameter overrides) x seed x method, in that nest
   flight: module:function            the flight function (fly_method's signature)
   methods: all | [none, recovery]    `all` = the flight module's METHODS
   faults: [{type: dead}, {type: partial, value: 0.5}, ...]
+                                     a fault may bring others, on named thrusters, `delay_s`
+                                     after it (0: the same step), e.g. {type: dead, also:
+                                     [{thruster: sway, type: partial, value: 0.5, delay_s: 0}]};
+                                     crossed with a thruster it already names, it is skipped
   thrusters: [surge_port, 4]         names or indices of the vehicle's thrusters
   starts: [cruising, rest]
   goals: [[3.0, 0.0], [0.0, 3.0]]    (x, y) m NED; the vehicle starts at (0, 0, 5) heading north
@@ -55,7 +59,8 @@ CONDITION_KEYS = {'damping_scale', 'thrust_scale', 'current_ned', 'command_noise
 # FlightScenario fields the grid sets; `scenario:` may set any other field for every scenario
 # (e.g. duration_s, detection_latency_s or detection, command_noise_std, search_generations).
 GRID_SCENARIO_KEYS = {'fault_type', 'fault_thruster', 'fault_value', 'start', 'goal', 'seed',
-                      'damping_scale', 'thrust_scale', 'current_ned'}
+                      'damping_scale', 'thrust_scale', 'current_ned', 'more_faults'}
+ALSO_KEYS = {'thruster', 'type', 'value', 'delay_s'}
 DEFAULT_FLIGHT = 'auv_fault_recovery.core.recovery.closed_loop:fly_method'
 
 
@@ -65,6 +70,8 @@ class FaultSpec:
 
     kind: str
     value: float = 0.0
+    # Further faults with it: ((thruster index, thruster name, FaultSpec, delay_s >= 0), ...).
+    also: tuple = ()
 
     def __post_init__(self) -> None:
         """Validate the type and the value's range."""
@@ -74,11 +81,40 @@ class FaultSpec:
             raise ValueError(f'fault value must be in [-1, 1], got {self.value!r}')
         if self.kind == 'partial' and not 0.0 <= self.value <= 1.0:
             raise ValueError(f'partial efficiency must be in [0, 1], got {self.value!r}')
+        for _, _, other, delay in self.also:
+            if other.also or not (math.isfinite(delay) and delay >= 0.0):
+                raise ValueError('a further fault is one fault with a delay_s >= 0')
+
+    @property
+    def single_label(self) -> str:
+        """Return this fault alone, e.g. 'dead', 'partial 0.5'."""
+        return self.kind if self.kind in ('dead', 'inverted') else f'{self.kind} {self.value:g}'
 
     @property
     def label(self) -> str:
-        """Return e.g. 'dead', 'partial 0.5'."""
-        return self.kind if self.kind in ('dead', 'inverted') else f'{self.kind} {self.value:g}'
+        """Return e.g. 'dead', 'partial 0.5', 'dead + sway partial 0.5 @ 20 s'."""
+        return ' + '.join([self.single_label] + [
+            f'{name} {other.single_label}' + (f' @ {delay:g} s' if delay > 0.0 else '')
+            for _, name, other, delay in self.also])
+
+    @property
+    def family(self) -> str:
+        """
+        Return the fault family of the scenario classes: the type, e.g. 'dead'.
+
+        With further faults: 'double dead+partial' (together) or 'later dead+partial' (one
+        after the other), 'triple ...', so the heat-map keeps them in rows of their own.
+        """
+        if not self.also:
+            return self.kind
+        count = {2: 'double', 3: 'triple'}.get(1 + len(self.also), f'{1 + len(self.also)}x')
+        when = 'later' if any(delay > 0.0 for *_, delay in self.also) else count
+        return f'{when} {"+".join([self.kind] + [other.kind for _, _, other, _ in self.also])}'
+
+    def more_faults(self) -> tuple:
+        """Return the FlightScenario's more_faults: ((thruster, kind, value, delay_s), ...)."""
+        return tuple((index, other.kind, other.value, delay)
+                     for index, _, other, delay in self.also)
 
 
 @dataclass(frozen=True)
@@ -134,7 +170,7 @@ class ScenarioSpec:
     @property
     def scenario_class(self) -> str:
         """Return the class of the heat-map and the margin: fault type x start x condition."""
-        return f'{self.fault.kind} / {self.start} / {self.condition.name}'
+        return f'{self.fault.family} / {self.start} / {self.condition.name}'
 
     def scenario_kwargs(self) -> dict:
         """Return the FlightScenario keyword arguments."""
@@ -156,6 +192,7 @@ class ScenarioSpec:
             'command_noise_std': kwargs.get('command_noise_std', ''),
             'variant': self.variant, 'overrides': json.dumps(dict(self.overrides),
                                                              sort_keys=True),
+            'faults': f'{self.thruster_name} {self.fault.label}',
         }
 
     def to_task(self) -> dict:
@@ -245,10 +282,22 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple) -> CampaignConfi
                          f'{sorted(CONFIG_KEYS)})')
     faults = []
     for item in _list(data, 'faults'):
-        if not isinstance(item, Mapping) or set(item) - {'type', 'value'}:
-            raise ValueError(f'campaign: a fault is {{type: T, value: V}}, got {item!r}')
+        if not isinstance(item, Mapping) or set(item) - {'type', 'value', 'also'}:
+            raise ValueError(f'campaign: a fault is {{type: T, value: V[, also: [...]]}}, got '
+                             f'{item!r}')
+        also = []
+        for other in item.get('also', []) or []:
+            if not isinstance(other, Mapping) or set(other) - ALSO_KEYS or \
+                    'thruster' not in other:
+                raise ValueError(f'campaign: a further fault is {{thruster: T, type: K, value: '
+                                 f'V, delay_s: S}}, got {other!r}')
+            index = _thruster_index(other['thruster'], thruster_names)
+            also.append((index, thruster_names[index],
+                         FaultSpec(str(other.get('type')),
+                                   _number(other.get('value', 0.0), 'fault value')),
+                         _number(other.get('delay_s', 0.0), 'delay_s')))
         faults.append(FaultSpec(str(item.get('type')),
-                                _number(item.get('value', 0.0), 'fault value')))
+                                _number(item.get('value', 0.0), 'fault value'), tuple(also)))
     thrusters = tuple(_thruster_index(t, thruster_names) for t in _list(data, 'thrusters'))
     starts = tuple(_list(data, 'starts', ['rest']))
     for start in starts:
@@ -346,13 +395,19 @@ def expand(config: CampaignConfig, methods: tuple, thruster_names: tuple) -> lis
     for fault, thruster, start, goal, condition, (variant, overrides), seed, method in \
             itertools.product(config.faults, config.thrusters, config.starts, config.goals,
                               config.conditions, config.variants, config.seeds, methods):
+        if thruster in [index for index, *_ in fault.also]:
+            continue        # a further fault on the thruster that fails first
         fields = dict(config.common)
         fields.update(condition.scenario_fields())
         fields.update(fault_type=fault.kind, fault_thruster=thruster,
                       fault_value=fault.value, start=start, goal=goal, seed=seed)
+        if fault.also:
+            fields['more_faults'] = fault.more_faults()
         scenario = tuple(sorted(fields.items()))
+        extra = ''.join(f'+{name}.{other.kind}' + (f'@{delay:g}' if delay > 0.0 else '')
+                        for _, name, other, delay in fault.also)
         readable = (f'{fault.kind}{"" if fault.kind in ("dead", "inverted") else fault.value}'
-                    f'-{thruster_names[thruster]}-{start}-{goal[0]:g},{goal[1]:g}'
+                    f'-{thruster_names[thruster]}{extra}-{start}-{goal[0]:g},{goal[1]:g}'
                     f'-{condition.name}-{variant}-s{seed}-{method}')
         specs.append(ScenarioSpec(
             scenario_id=f'{readable}-{_digest(config.flight, method, scenario, overrides)}',

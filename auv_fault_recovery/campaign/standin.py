@@ -59,6 +59,7 @@ class FlightScenario:
     detection_latency_s: float = 0.25
     duration_s: float = 60.0
     seed: int = 0
+    more_faults: tuple = ()     # further faults (thruster, kind, value, delay_s); not flown here
 
 
 @dataclass(frozen=True)

@@ -40,12 +40,9 @@ onboard model (nominal vehicle, the faults the monitor reported); the physics is
       one's wrench compensated (the old pseudo-inverse baseline deadlocked from rest, #10);
   (c) the top-1 DE policy by noiseless cost (candidate rank 1), open loop;
   (d) the covariance-selected policy (the rank the node selected), open loop;
-  (e) the recovery as it flew: the mock vehicle's odometry from the plan start to the end of
-      the recovery (replans included), one run (n = 1), no percentile;
-  (f) NMPC under the same conditions (core/control/mpc.py, NmpcController, #16), synchronous, on
-      the nominal model with the reported faults, through the first --mpc-runs of the same noise
-      sequences (0 by default: a run costs about 30 s of CPU here, measured); the analysis
-      says so when it is left out or core/control/mpc.py is absent.
+  (e) the recovery as it flew: the mock vehicle's odometry over the recovery, n = 1;
+  (f) the NMPC (core/control/mpc.py), synchronous, on the nominal model with the reported
+      faults, through the first --mpc-runs of the same noise (0 by default: ~30 s of CPU a run).
 Every row flies the same loop (rollout.loop_rollout at the plan's dt) through the same command
 noise and sees the same odometry noise (the mock's position, orientation and velocity noise,
 one sequence per run shared by the rows): (a), (b) and (f) are closed-loop, (c) and (d)

@@ -79,12 +79,9 @@ is the more generous bound (the peer at its best; on a quiet core, where an iter
 less, the two come closer). A solve
 that ends without converging within its budget keeps the shifted previous solution to fly and
 says so (`last_solve.over_budget`, `stats.over_budget`), but the next solve starts from its
-last iterate, not from the kept solution: the iterations carry on across solves, as in
-real-time iteration schemes. Restarting from the kept solution instead, a stuck-sway flight
-(cruising to (3, 0) m, nominal water, seed 1) hit the cap in every solve from t = 36 s on (99 of
-120 solves), flew out its kept solution and drifted 4.61 m off; from the iterate it ended
-0.097 m off, 45 -> 28 s of CPU (doc/results.md, 21 December 2026). The first (cold) solve has
-its own, larger
+last iterate: the iterations carry on across solves (real-time iteration). Restarted from the
+kept solution, a stuck-sway flight hit the cap in 99 of 120 solves and drifted 4.61 m off; from
+the iterate it ended 0.097 m off (doc/results.md). The first (cold) solve has its own, larger
 budget (`cold_max_iterations`, `cold_solve_budget_s`), and if even that fails the controller
 flies its (feasible) last iterate.
 
@@ -98,25 +95,22 @@ that explicitly). CasADi releases the GIL while IPOPT runs (measured: a 1 ms tic
 ticking through back-to-back solves), so the executor keeps running meanwhile. A solution
 computed from the state at t_s is indexed from t_s when it arrives.
 
-Defaults: horizon 15 s, 30 intervals, re-solve every 0.5 s and the solve budget of 0.15 s are
-the issue's (its throwaway MPC's, which reached every goal of its five scenarios). Measured with
-these settings in bench/bench_mpc.py (its six rows, 2 runs of 60 s each at sigma = 0.02:
-1,428 warm solves): the warm solves needed 3 IPOPT iterations median, 9 at the 95th percentile
-and 30 at most (one solve, not converged): `max_iterations` = 30 is 3 times the p95; CPU time
-per warm solve 40 ms median, 96 ms p95 (wall time on the loaded machine 0.33 s / 0.95 s).
-The cold solve needed 29 to 63 iterations, 0.2 to 0.7 s of CPU (`cold_max_iterations` = 300 is
-IPOPT's own default of 3000 cut to what stays within a second or two). The weights (position
-1 per interval, terminal position 50, terminal velocity 200: stop at the goal rather than sail
-through it; command 0.01 and command rate 0.1 against chattering under noise) were a first
-choice, not tuned: with them the four
-scenarios ended 0.2 to 0.5 mm from the goal and reached 0.2 m in 5.5 to 17.5 s, the issue's
-figures. Those were measured on the tracking formulation. The mission formulation's weights
-(q_T = 50 at T as q_pN; with a hold, q_h = 5 and q_hv = 20 per node of the last 5 s, 11
-nodes, about q_T and 200 in all, and q_vT = 200 as q_vN) carry the same totals into the
-window's end, so that a holdable vehicle stops on the goal as before; they are not tuned
-either. With the sway thruster stuck the warm solves need more iterations (the vehicle never
-settles: 11.5 median, 27 at the 95th percentile, 2 of 39 at the cap; doc/results.md), and
-`max_iterations` = 30 stays above that p95.
+Defaults: horizon 15 s, 30 intervals, a re-solve every 0.5 s and the 0.15 s solve budget are
+issue #16's. `max_iterations` = 30 is 3 times the warm solves' p95 on bench_mpc's flights and
+above it with the sway thruster stuck (27); `cold_max_iterations` = 300 is IPOPT's 3000 cut to
+what stays within a second or two (cold solves needed 29 to 63). The weights (position 1 per
+interval, terminal position 50, terminal velocity 200: stop at the goal rather than sail
+through it; command 0.01 and command rate 0.1 against chattering under noise) are a first
+choice, not tuned; the mission formulation's (q_T = 50 as q_pN; with a hold q_h = 5 and q_hv =
+20 per node of the last 5 s, about q_T and 200 in all, and q_vT = 200 as q_vN) carry the same
+totals into the window's end. The measurements behind these: doc/results.md.
+
+The current: the NMPC takes its plan's estimate (when it took over) and keeps it; every
+re-solve starts from the measured state, which corrects for what the model gets wrong.
+`follow_current_estimate=True` re-solves in the estimate as it evolves: on the six mismatched
+stuck-sway scenarios of seed 0 that missed all six (4.5 to 7.0 m) where keeping it reached all
+six (0.03 to 0.11 m; doc/results.md): in mismatched water the estimate takes the thrust and
+damping errors for a current that moves with the NMPC's own commands.
 """
 
 from dataclasses import dataclass, field

@@ -209,14 +209,36 @@ def check_feasible(setup: RolloutSetup) -> None:
     case); one thruster alone does not: its force and moment come in a fixed ratio, like a car
     with its steering locked, which retraces the same circle forward and backward.
     """
-    if not setup.driven:
-        raise RecoveryInfeasible('no usable horizontal thruster is left')
-    rank = horizontal_rank(setup.vehicle, setup.driven)
-    if rank < 2:
-        names = [setup.vehicle.thruster_names[j] for j in setup.driven]
-        raise RecoveryInfeasible(f'the usable thrusters {names} span only {rank} of the '
-                                 'planar directions (surge, sway, yaw): the vehicle cannot be '
-                                 'steered to a point in the plane')
+    reason = planar_infeasibility(setup.vehicle, setup.driven)
+    if reason is not None:
+        raise RecoveryInfeasible(reason)
+
+
+PLANAR_NAMES = ('surge', 'sway', 'yaw')
+
+
+def planar_infeasibility(vehicle, thrusters) -> str | None:
+    """
+    Return why these thrusters cannot steer the vehicle to a point, naming what is lost.
+
+    None when they can (check_feasible's criterion). A direction is lost when no combination
+    of the thrusters pushes along it alone: one thruster left pushes only in a fixed mix of
+    surge, sway and yaw, so all three are lost as independent directions.
+    """
+    thrusters = list(thrusters)
+    if not thrusters:
+        return 'no usable horizontal thruster is left: lost directions surge, sway, yaw'
+    rank = horizontal_rank(vehicle, thrusters)
+    if rank >= 2:
+        return None
+    planar = vehicle.thruster_allocation[[0, 1, 5]][:, thrusters]
+    lost = [name for axis, name in enumerate(PLANAR_NAMES)
+            if np.linalg.matrix_rank(np.column_stack([planar, np.eye(3)[axis]]),
+                                     tol=1e-9) > rank]
+    names = [vehicle.thruster_names[j] for j in thrusters]
+    return (f'the usable thrusters {names} span only {rank} of the planar directions (surge, '
+            f'sway, yaw): lost directions {", ".join(lost)}; the vehicle cannot be steered to '
+            f'a point in the plane')
 
 
 def distinct_candidates(paths: np.ndarray, costs: np.ndarray, count: int,

@@ -147,6 +147,9 @@ class FlightScenario:
     search_generations: int = 250
     # A later failure: (thruster, kind, value, seconds after the first fault); () for none.
     second_fault: tuple = ()
+    # Further faults, any number: ((thruster, kind, value, seconds after the first fault >= 0),
+    # ...); 0 fails with the first, in the same step. second_fault is one of them, later.
+    more_faults: tuple = ()
 
     def __post_init__(self) -> None:
         """Validate; raise ValueError naming the bad field."""
@@ -182,19 +185,58 @@ class FlightScenario:
             object.__setattr__(self, 'second_fault', (
                 int(self.second_fault[0]), str(self.second_fault[1]),
                 float(self.second_fault[2]), float(self.second_fault[3])))
+        more = []
+        for entry in self.more_faults:
+            if len(entry) != 4 or not (math.isfinite(float(entry[3])) and
+                                       float(entry[3]) >= 0.0):
+                raise ValueError(f'more_faults: each must be (thruster, kind, value, delay_s '
+                                 f'>= 0), got {entry!r}')
+            thruster, kind, value, delay = int(entry[0]), str(entry[1]), float(entry[2]), \
+                float(entry[3])
+            if thruster < 0 or kind not in FAULT_TYPES:
+                raise ValueError(f'more_faults: {entry!r} needs a thruster index >= 0 and a '
+                                 f'kind of {FAULT_TYPES}')
+            FaultState.healthy(thruster + 1).with_fault(
+                thruster, kind=kind, value=value if kind in ('partial', 'stuck') else None)
+            more.append((thruster, kind, value, delay))
+        object.__setattr__(self, 'more_faults', tuple(more))
 
     def _fault_argument(self) -> float | None:
         return self.fault_value if self.fault_type in ('partial', 'stuck') else None
 
-    def true_faults(self, thruster_count: int, second: bool = False) -> FaultState:
-        """Return the fault state of the broken vehicle (after the second failure, if any)."""
+    def fault_events(self, thruster_count: int) -> list:
+        """
+        Return [(seconds after the first fault, the fault set from then on)], in time order.
+
+        The first entry, at 0, is the first fault and every further fault with delay 0 (one
+        sim step); each later one adds the faults of that delay to the set before it.
+        """
+        later = sorted([*self.more_faults, *([self.second_fault] if self.second_fault else [])],
+                       key=lambda entry: entry[3])
         faults = FaultState.healthy(thruster_count).with_fault(
             self.fault_thruster, kind=self.fault_type, value=self._fault_argument())
-        if second and self.second_fault:
-            thruster, kind, value, _ = self.second_fault
+        events = [(0.0, faults)]
+        for thruster, kind, value, delay in later:
+            if thruster >= thruster_count:
+                raise ValueError(f'fault on thruster {thruster}: the vehicle has '
+                                 f'{thruster_count} thrusters')
             faults = faults.with_fault(thruster, kind=kind,
                                        value=value if kind in ('partial', 'stuck') else None)
-        return faults
+            if delay <= events[-1][0]:
+                events[-1] = (events[-1][0], faults)
+            else:
+                events.append((delay, faults))
+        return events
+
+    def true_faults(self, thruster_count: int, second: bool = False) -> FaultState:
+        """Return the fault set at the first fault, or (second) after the last failure."""
+        events = self.fault_events(thruster_count)
+        return events[-1][1] if second else events[0][1]
+
+    @property
+    def fault_count(self) -> int:
+        """Return how many faults the scenario injects (the first and every further one)."""
+        return 1 + len(self.more_faults) + int(bool(self.second_fault))
 
     @property
     def conditions(self) -> str:
@@ -358,10 +400,13 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
         raise ValueError(f'fault_thruster {scenario.fault_thruster} is not a thruster of '
                          f'{model.name} ({n} thrusters)')
     truth = perturbed_vehicle(model, scenario.damping_scale, scenario.thrust_scale)
-    faults = scenario.true_faults(n)
+    events = scenario.fault_events(n)
+    final_faults = events[-1][1]
     # The truth steps compiled (rollout.simulate_step's twin), rebuilt when its faults change.
     stepped_faults, truth_step = None, None
-    horizontal = [j for j in model.indices_in_group('horizontal') if faults.controllable()[j]]
+    # Judged on the whole set: faults only add up, so the last set is the least steerable.
+    horizontal = [j for j in model.indices_in_group('horizontal')
+                  if final_faults.controllable()[j]]
     feasible = horizontal_rank(model, horizontal) >= 2
     rng = np.random.default_rng(scenario.seed)
     sensor_rng = np.random.default_rng([scenario.seed, 1])
@@ -390,8 +435,15 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
     first_plan_error = math.nan
     plans: list = []
     time_to_near = math.inf
-    second_s = fault_s + scenario.second_fault[3] if scenario.second_fault else math.inf
-    second_faults = scenario.true_faults(n, second=True)
+    event_s = [fault_s + delay for delay, _ in events]
+
+    def set_at(t: float, lag: float) -> FaultState:
+        """Return the fault set of the last event at least `lag` before t (healthy before)."""
+        current = FaultState.healthy(n)
+        for when, event_faults in zip(event_s, (f for _, f in events)):
+            if t >= when + lag - 1e-9:
+                current = event_faults
+        return current
     # What the recovery has been told: by the latency model, or by the fault monitor.
     detector = FaultDetector(model) if scenario.detection == 'monitor' else None
     thrust_rng = np.random.default_rng([scenario.seed, 2])
@@ -413,10 +465,9 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
         odometry = measured_state(state, sensor_rng)
         if detector is not None:
             telling = detector.faults
-        elif t >= second_s + scenario.detection_latency_s - 1e-9:
-            telling = second_faults
         else:
-            telling = faults if t >= known_s - 1e-9 else told
+            telling = set_at(t, scenario.detection_latency_s) if t >= known_s - 1e-9 \
+                else told
         cpu_started = time.process_time()
         update = telling != told
         if update:
@@ -455,8 +506,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
         cpu_s += time.process_time() - cpu_started
         noisy = command + rng.normal(0.0, scenario.command_noise_std, n) \
             if scenario.command_noise_std > 0.0 else command
-        true_faults = FaultState.healthy(n) if t < fault_s - 1e-9 else \
-            second_faults if t >= second_s - 1e-9 else faults
+        true_faults = set_at(t, 0.0)
         if true_faults != stepped_faults:
             stepped_faults, truth_step = true_faults, CompiledStep(truth, true_faults)
         state = truth_step.step(state, noisy, dt, current)
@@ -472,7 +522,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
             time_to_near = t + dt - fault_s
     final_error = float(np.linalg.norm(state[:2] - goal[:2]))
     times, states = np.array(times), np.array(states)
-    can_hold = feasible and holds_position(model, second_faults)
+    can_hold = feasible and holds_position(model, final_faults)
     hold_max, end_speed, held = hold_figures(times, states, goal[:2], can_hold)
     replans = executive.status(end_s)['replans'] if executive is not None else 0
     strategy = {'none': 'nominal', 'pinv': 'pinv'}.get(method, values['strategy'])

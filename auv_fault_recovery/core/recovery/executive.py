@@ -25,8 +25,9 @@ The executive keeps no thread and no lock of its own: its caller serialises the 
 
 Modes (events.Mode): idle (all healthy: no setpoints), waiting (a fault, but no odometry or goal
 yet), planning (holding: zero horizontal thrust and the depth hold, while the first plan is
-computed), executing, done (the plan's horizon is over: zeros), failed (the fault set leaves
-the vehicle unsteerable, or the computation raised: zeros, with the reason).
+computed), executing, done (the plan's horizon is over: zeros), failed (the computation raised:
+zeros, with the reason; or the fault set leaves the vehicle unsteerable, said at once with the
+lost directions, and the fallback of `infeasible_action` flies: fallback.py).
 
 Lifecycle, as recovery_node.py documented it before the executive took it over:
 - A new fault set plans from scratch: the plan starts at t0 = now + lead, from the state the
@@ -50,9 +51,10 @@ Lifecycle, as recovery_node.py documented it before the executive took it over:
   standard deviation is below CURRENT_TRUST_STD on both axes, every new plan and replan is
   computed in that current (start prediction, plan, feedback strategies and the centre of
   the robustness runs' current draws); the status says what it is.
-- An NMPC plan (strategy mpc, or the portfolio's pick with portfolio_mpc) re-solves from the
-  odometry itself, to the mission end, in the current estimate each tick gives it; it is
-  replanned only for a new goal or a refined fault estimate (a new controller).
+- An NMPC plan (strategy mpc; auto's pick where nothing can hold position, mpc_unholdable; or
+  the portfolio's with portfolio_mpc) re-solves from the odometry itself, to the mission end,
+  in its plan's current (mpc.py says why); it is replanned only for a new goal or a refined
+  fault estimate (a new controller).
 """
 
 import dataclasses
@@ -69,6 +71,7 @@ from auv_fault_recovery.core.recovery.events import Event, LogEvent, LogLevel, M
     PlanAdopted, StatusChanged
 from auv_fault_recovery.core.recovery.executive_settings import choose_strategy, \
     ExecutiveSettings, Planner
+from auv_fault_recovery.core.recovery.fallback import Fallback, unsteerable_reason
 from auv_fault_recovery.core.recovery.plans import ActivePlan, PlanKind, PlanRequest, \
     predict_flight, predict_hold, same_failed_thrusters
 from auv_fault_recovery.core.sim import hold_commands, RolloutSetup
@@ -122,6 +125,7 @@ class RecoveryExecutive:
         self._mission_end_s = math.nan
         self._first_start_s = math.nan
         self._hold_depth = math.nan
+        self._fallback: Fallback | None = None    # flown while no recovery is possible
         self._progress: dict = {}
         self._requests: list[PlanRequest] = []
         self._outbox: list[Event] = []
@@ -202,18 +206,17 @@ class RecoveryExecutive:
                  if faults.kind(i) != 'healthy'}
         self._log(LogLevel.WARN, f'fault set changed: {kinds or "all healthy"}')
         # Whether the vehicle can stop on a point at all: not when a stuck thruster pushes
-        # across the only direction the thrusters left can push (the sway thruster stuck).
-        # Then every strategy circles the goal (0.2 to 0.9 m off in the scenario matrix) and
-        # reaches it only in passing; the operator should know that before trusting a hold.
+        # across the only direction the thrusters left can push (the sway thruster stuck);
+        # the operator should know that before trusting a hold.
         holds = PlanarAllocation(self.vehicle, faults, FeedbackGains().rcond).holds_position
         if not holds and self._holds_position:
             self._log(LogLevel.WARN, 'no thruster left can oppose the stuck thrust in the plane: '
-                      'the '
-                      'vehicle cannot stop on the goal and will circle near it')
+                      'the vehicle cannot stop on the goal and will circle near it')
         self._holds_position = holds
         if faults.is_healthy:
             self._cancel_job()
             self._estimator = None
+            self._fallback = None
             self._set_mode(Mode.IDLE, self._idle_reason(), now)
             return
         if self._estimator is None:
@@ -243,11 +246,10 @@ class RecoveryExecutive:
         kind = request.kind
         if kind in (PlanKind.REPLAN, PlanKind.UPDATE):
             self._replan_active = False
+            if plan is None and failure.startswith('infeasible'):
+                self._fail(now, failure)
+                return
             if plan is None:
-                if failure.startswith('infeasible'):
-                    self._cancel_job()
-                    self._set_mode(Mode.FAILED, failure, now)
-                    return
                 self._last_replan_reason = f'replan failed: {failure}'
                 self._replan_retry_s = request.start_s
                 self._log(LogLevel.WARN, f'replan failed, the running plan goes on: {failure}')
@@ -256,7 +258,7 @@ class RecoveryExecutive:
             self._pending = ActivePlan(plan, request.start_s, kind, self.realtime)
         else:
             if plan is None:
-                self._set_mode(Mode.FAILED, failure, now)
+                self._fail(now, failure)
                 return
             self._active = ActivePlan(plan, request.start_s, kind, self.realtime)
             self._end_error_replanned = None
@@ -290,6 +292,8 @@ class RecoveryExecutive:
             return None
         command = np.zeros(self._n)
         odometry = self._odometry
+        if self.mode == Mode.FAILED and self._fallback is not None:
+            return command if odometry is None else self._fallback.command(now, odometry[1])
         if self.mode in (Mode.PLANNING, Mode.EXECUTING) and odometry is not None:
             command = hold_commands(self.vehicle, self._faults, odometry[1], self._hold_depth)
         active = self._active
@@ -383,6 +387,16 @@ class RecoveryExecutive:
                       f'status {mode}: {reason}')
             self._outbox.append(StatusChanged())
 
+    def _fail(self, now: float, failure: str) -> None:
+        """Fail with the reason; an unsteerable set also flies settings.infeasible_action."""
+        if failure.startswith('infeasible'):
+            self._cancel_job()
+            depth = self._odometry[1][2] if self._odometry is not None else math.nan
+            self._fallback = Fallback(self.vehicle, self._faults, self.settings, now,
+                                      float(depth))
+            failure = f'{failure}; {self._fallback.describe()}'
+        self._set_mode(Mode.FAILED, failure, now)
+
     def _cancel_job(self) -> None:
         self._job += 1
         if self._cancel is not None:
@@ -431,7 +445,12 @@ class RecoveryExecutive:
         """Plan from scratch for a new fault set; hold meanwhile."""
         self._cancel_job()
         self._cancel = threading.Event()
+        self._fallback = None
         faults = self._faults
+        infeasible = unsteerable_reason(self.vehicle, faults)
+        if infeasible is not None:          # nothing to plan: say so at once
+            self._fail(now, f'infeasible: {infeasible}')
+            return
         if self._odometry is None or self._goal is None:
             missing = 'odometry' if self._odometry is None else 'goal'
             self._set_mode(Mode.WAITING, f'fault set {faults.signature()}: waiting for {missing}',

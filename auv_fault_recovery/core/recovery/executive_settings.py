@@ -40,7 +40,8 @@ from auv_fault_recovery.core.control import FeedbackGains, PlanarAllocation, Str
 from auv_fault_recovery.core.model import FaultState, UncertaintyModel, VehicleConfig
 from auv_fault_recovery.core.planning import fly_selection, PlannerSettings, portfolio, \
     RecoveryPlan, score_portfolio, SearchSettings
-from auv_fault_recovery.core.recovery.recovery_parameters import default_values, StrategyChoice
+from auv_fault_recovery.core.recovery.recovery_parameters import default_values, \
+    InfeasibleAction, StrategyChoice
 from auv_fault_recovery.core.sim import batched_rollout
 
 # Strategies that fly no open-loop candidate of the DE plan (portfolio: re-allocation feedback,
@@ -82,6 +83,8 @@ class ExecutiveSettings:
     uncertainty: UncertaintyModel = UncertaintyModel()
     portfolio_mpc: bool = False
     mpc_unholdable: bool = False
+    infeasible_action: InfeasibleAction = InfeasibleAction.SURFACE
+    surface_rate_mps: float = 0.1
 
     @property
     def searches_policies(self) -> bool:
@@ -124,7 +127,9 @@ class ExecutiveSettings:
                        added_mass_std=v['uncertainty_added_mass_std'],
                        current_std=v['uncertainty_current_std']),
                    portfolio_mpc=bool(v['portfolio_mpc']),
-                   mpc_unholdable=bool(v['mpc_unholdable']))
+                   mpc_unholdable=bool(v['mpc_unholdable']),
+                   infeasible_action=InfeasibleAction(v['infeasible_action']),
+                   surface_rate_mps=float(v['surface_rate_mps']))
 
     def for_faults(self, vehicle: VehicleConfig, faults: FaultState) -> 'ExecutiveSettings':
         """

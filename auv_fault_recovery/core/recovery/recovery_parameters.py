@@ -42,6 +42,17 @@ class StrategyChoice(StrEnum):
 
 STRATEGIES = tuple(str(choice) for choice in StrategyChoice)
 
+
+class InfeasibleAction(StrEnum):
+    """The `infeasible_action` parameter: what the vehicle does when it cannot be steered."""
+
+    SURFACE = 'surface'             # the vertical thrusters left take it up at surface_rate_mps
+    HOLD_DEPTH = 'hold_depth'       # they hold the depth it had when the recovery gave up
+    STOP = 'stop'                   # zero thrust on every thruster (before issue #30)
+
+
+INFEASIBLE_ACTIONS = tuple(str(action) for action in InfeasibleAction)
+
 # name: (default, description, (low, high) or None, read_only)
 PARAMETERS: dict[str, tuple] = {
     'vehicle_config': ('', 'Vehicle model YAML; empty = the bundled Girona 500 '
@@ -123,6 +134,16 @@ PARAMETERS: dict[str, tuple] = {
     'portfolio_mpc': (False, 'Rate the NMPC peer in the auto portfolio too (by its proxy: 0.5 '
                       'to 1 s more CPU per plan, over the 1 s budget on 2 cores).', None,
                       False),
+    'infeasible_action': ('surface', 'What the vehicle does when the thrusters left cannot '
+                          'steer it to the goal (the status names the lost directions): '
+                          'surface (the vertical thrusters left take it up at '
+                          'surface_rate_mps, where it can be found and recovered; a vehicle '
+                          'with none left rises by its own buoyancy, if any), hold_depth (they '
+                          'hold the depth it had, e.g. under ice or a ship), stop (zero thrust '
+                          'everywhere).', None, False),
+    'surface_rate_mps': (0.1, 'Ascent rate of infeasible_action surface, m/s (the depth '
+                         'reference rises at it; a slow ascent keeps the vehicle level).',
+                         (0.01, 1.0), False),
     'mpc_unholdable': (True, 'Under strategy auto, fly the NMPC peer (planned to the mission '
                        'end) for a fault set whose thrusters cannot hold position (a stuck '
                        'thruster nothing opposes), where it reaches the goal more often than '
@@ -184,6 +205,9 @@ def check_parameters(values: dict) -> str | None:
         return f'covariance_metric must be one of {COVARIANCE_METRICS}'
     if values['strategy'] not in STRATEGIES:
         return f'strategy must be one of {STRATEGIES}, got {values["strategy"]!r}'
+    if values['infeasible_action'] not in INFEASIBLE_ACTIONS:
+        return (f'infeasible_action must be one of {INFEASIBLE_ACTIONS}, got '
+                f'{values["infeasible_action"]!r}')
     return None
 
 

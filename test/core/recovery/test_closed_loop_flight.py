@@ -99,6 +99,42 @@ def test_a_second_failure_reaches_the_recovery() -> None:
     assert result.error.startswith('infeasible')
 
 
+def test_a_second_failure_is_judged_infeasible_on_the_whole_set() -> None:
+    # surge_port alone leaves the plane steerable; with sway the set does not, and the
+    # flight says so (feasible is the whole set's) while the recovery flies its fallback.
+    scenario = FlightScenario('dead', 0, goal=(1.5, 0.0), search_generations=20,
+                              second_fault=(4, 'dead', 0.0, 3.0), duration_s=5.0)
+    result = fly_method(scenario, 'recovery', SHORT)
+    assert not result.feasible
+    assert 'lost directions' in result.error and 'fallback (surface)' in result.error
+
+
+def test_two_faults_in_the_same_step_are_told_together() -> None:
+    # delay 0: one event, both faults from the first instant; the recovery is told both at
+    # its latency and plans for both (surge_port at half thrust, sway dead: still steerable).
+    scenario = FlightScenario('partial', 0, fault_value=0.5, goal=(1.5, 0.0),
+                              more_faults=((4, 'dead', 0.0, 0.0),), search_generations=20,
+                              duration_s=5.0)
+    [(delay, both)] = scenario.fault_events(5)
+    assert delay == 0.0 and both.kind(0) == 'partial' and both.kind(4) == 'dead'
+    assert scenario.fault_count == 2
+    result = fly_method(scenario, 'recovery', SHORT)
+    assert result.feasible and not result.error
+    assert result.first_isolation.startswith('surge_port partial') and 'sway dead' in \
+        result.first_isolation
+    assert result.detection_s == pytest.approx(0.25)
+
+
+def test_later_faults_add_up_in_time_order() -> None:
+    scenario = FlightScenario('dead', 0, more_faults=((4, 'partial', 0.5, 9.0),
+                                                      (1, 'inverted', 0.0, 2.0)))
+    events = scenario.fault_events(5)
+    assert [delay for delay, _ in events] == [0.0, 2.0, 9.0]
+    assert [f.kind(1) for _, f in events] == ['healthy', 'inverted', 'inverted']
+    assert [f.kind(4) for _, f in events] == ['healthy', 'healthy', 'partial']
+    assert scenario.true_faults(5, second=True) == events[-1][1]
+
+
 def _flown_after_isolation_s(method: str, duration_s: float) -> float:
     values = method_values(method)
     return values['deadline_s'] + values['start_margin_s'] + duration_s
@@ -142,7 +178,9 @@ def test_the_monitor_does_not_see_a_stuck_rotor_asked_for_what_it_gives() -> Non
 @pytest.mark.parametrize('changes', [{'fault_type': 'broken'}, {'start': 'flying'},
                                      {'goal': (1.0,)}, {'damping_scale': 0.0},
                                      {'command_noise_std': -1.0}, {'second_fault': (4, 'dead')},
-                                     {'detection': 'oracle'}])
+                                     {'detection': 'oracle'},
+                                     {'more_faults': ((4, 'dead', 0.0, -1.0),)},
+                                     {'more_faults': ((4, 'melted', 0.0, 0.0),)}])
 def test_bad_scenarios_are_rejected(changes) -> None:
     with pytest.raises(ValueError):
         FlightScenario(**{'fault_type': 'dead', 'fault_thruster': 0, **changes})

@@ -27,7 +27,7 @@ from auv_fault_recovery.core.model import dynamics, FaultState, load_default_veh
 from auv_fault_recovery.core.planning import plan_commands, plan_recovery, SearchProgress
 from auv_fault_recovery.core.recovery import choose_strategy, ExecutiveSettings, LogEvent, \
     LogLevel, PlanAdopted, predict_flight, predict_hold, RecoveryExecutive, run_request, \
-    same_failed_thrusters, StatusChanged
+    same_failed_thrusters, StatusChanged, with_overrides
 from auv_fault_recovery.core.sim import hold_commands, initial_state, reference_rollout, \
     simulate_step
 import numpy as np
@@ -181,11 +181,58 @@ def test_all_healthy_cancels_everything_and_stops_commanding() -> None:
     assert executive.tick(0.3) is None
 
 
-def test_an_unsteerable_fault_set_fails_with_the_reason_and_commands_zero() -> None:
-    executive = started(faults=FaultState.with_dead(N, [0, 4]))
-    complete(executive, 0.1)
+UNSTEERABLE = FaultState.with_dead(N, [0, 4])     # surge_starboard alone is left
+
+
+@pytest.mark.parametrize('action', ['stop', 'hold_depth', 'surface'])
+def test_an_unsteerable_fault_set_fails_at_once_and_flies_the_fallback(action) -> None:
+    # Nothing to plan: failed at the fault, no request, the lost directions named, and the
+    # fallback flown: zero thrust, the depth held, or a reference rising at surface_rate_mps.
+    executive = started(faults=UNSTEERABLE, infeasible_action=action, surface_rate_mps=0.2)
+    assert executive.take_requests() == []
     assert executive.mode == 'failed' and executive.reason.startswith('infeasible')
-    np.testing.assert_array_equal(executive.tick(0.2), np.zeros(N))
+    assert "['surge_starboard']" in executive.reason
+    assert 'lost directions surge, sway, yaw' in executive.reason
+    assert f'fallback ({action})' in executive.reason
+    state = rest_state()            # at 5 m, as when it gave up
+    command = executive.tick(10.0)
+    if action == 'stop':
+        np.testing.assert_array_equal(command, np.zeros(N))
+        return
+    target = 5.0 if action == 'hold_depth' else 5.0 - 0.2 * 10.0
+    np.testing.assert_allclose(command, hold_commands(VEHICLE, UNSTEERABLE, state, target))
+    if action == 'surface':
+        assert 'surfacing at 0.2 m/s' in executive.reason
+        # 30 s later the reference has reached the surface and stays there.
+        np.testing.assert_allclose(executive.tick(40.0),
+                                   hold_commands(VEHICLE, UNSTEERABLE, state, 0.0))
+
+
+def test_a_fallback_without_vertical_thrusters_says_it_cannot() -> None:
+    faults = FaultState.with_dead(N, [0, 2, 3, 4])
+    executive = started(faults=faults, infeasible_action='surface')
+    assert 'no vertical thruster is left' in executive.reason
+    np.testing.assert_array_equal(executive.tick(1.0), np.zeros(N))
+
+
+def test_an_infeasible_plan_result_flies_the_fallback_too() -> None:
+    # The planner's own check (a fault set the executive's check let through, here a planner
+    # that says so): the same fallback.
+    from auv_fault_recovery.core.planning import RecoveryInfeasible
+
+    def infeasible(*args, **kwargs):
+        raise RecoveryInfeasible('lost directions sway')
+    executive = started(planner=infeasible, infeasible_action='hold_depth')
+    complete(executive, 0.1)
+    assert executive.mode == 'failed'
+    assert executive.reason.startswith('infeasible: lost directions sway; fallback (hold_depth)')
+    np.testing.assert_allclose(executive.tick(0.2),
+                               hold_commands(VEHICLE, DEAD, rest_state(), 5.0))
+
+
+def test_a_bad_infeasible_action_is_refused() -> None:
+    with pytest.raises(ValueError, match='infeasible_action must be one of'):
+        ExecutiveSettings.from_values(with_overrides({'infeasible_action': 'sink'}))
 
 
 def test_a_planner_exception_fails_the_recovery_and_the_executive_lives_on() -> None:
@@ -631,10 +678,11 @@ def test_a_replan_or_an_update_found_infeasible_fails_the_recovery(kind_of_chang
     assert replan.kind == ('replan' if kind_of_change == 'period' else 'update')
     events(executive)
     executive.on_plan_result(now + 0.5, replan, None, 'infeasible: nothing steers')
-    assert executive.mode == 'failed' and executive.reason == 'infeasible: nothing steers'
+    assert executive.mode == 'failed'
+    assert executive.reason.startswith('infeasible: nothing steers; fallback (surface)')
     assert executive.mode_since_s == now + 0.5
     seen = events(executive)
-    assert LogEvent(LogLevel.ERROR, 'status failed: infeasible: nothing steers') in seen
+    assert LogEvent(LogLevel.ERROR, f'status failed: {executive.reason}') in seen
     assert StatusChanged() in seen
     assert executive.tick(now + 0.6) is not None and not executive.take_requests()
 

@@ -76,10 +76,15 @@ def test_a_second_failure_that_leaves_the_plane_unsteerable_fails_with_the_reaso
     now = first.start_s + 0.5
     executive.tick(now)
     executive.on_faults(now, FaultState.with_dead(N, [SURGE_PORT, SWAY]))
-    complete(executive, now + 0.1)
+    # At once: no plan is requested for a set nothing can steer.
+    assert executive.take_requests() == []
     assert executive.mode == Mode.FAILED
     assert executive.reason.startswith('infeasible') and 'surge_starboard' in executive.reason
-    np.testing.assert_array_equal(executive.tick(now + 0.2), np.zeros(N))
+    assert 'lost directions' in executive.reason and 'fallback (surface)' in executive.reason
+    # The horizontal thrusters are off; the vertical ones take it up (the default fallback).
+    command = executive.tick(now + 0.2)
+    horizontal = list(VEHICLE.indices_in_group('horizontal'))
+    np.testing.assert_array_equal(command[horizontal], 0.0)
 
 
 def test_a_horizontal_and_a_vertical_fault_hold_depth_on_the_vertical_left() -> None:
