@@ -108,8 +108,8 @@ totals into the window's end. The measurements behind these: doc/results.md.
 The current: the NMPC takes its plan's estimate (when it took over) and keeps it; every
 re-solve starts from the measured state, which corrects for what the model gets wrong.
 `follow_current_estimate=True` re-solves in the estimate as it evolves: on the six mismatched
-stuck-sway scenarios of seed 0 that missed all six (4.5 to 7.0 m) where keeping it reached all
-six (0.03 to 0.11 m; doc/results.md): in mismatched water the estimate takes the thrust and
+stuck-sway scenarios of seed 0 that missed five of six (4.5 to 7.0 m) where keeping it reached
+all six (0.03 to 0.11 m; doc/results.md): in mismatched water the estimate takes the thrust and
 damping errors for a current that moves with the NMPC's own commands.
 """
 

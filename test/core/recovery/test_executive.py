@@ -1021,8 +1021,8 @@ def fly_nmpc_in_water(executive, first, water) -> list:
 
 def test_the_nmpc_flies_to_the_mission_end_in_its_plans_current() -> None:
     # The NMPC strategy: its mission end T is the plan's horizon; it keeps the current of its
-    # plan while the executive's estimate moves (mpc.py: following it lost every mismatched
-    # stuck-sway flight); it is never replanned by period (it re-solves from the odometry).
+    # plan while the executive's estimate moves (mpc.py: following it lost five of six mismatched
+    # stuck-sway flights); it is never replanned by period (it re-solves from the odometry).
     executive = started(strategy='mpc', replan_period_s=2.0, horizon_s=8.0)
     [first] = complete(executive, 0.1)
     plan = executive.active.plan
