@@ -25,7 +25,10 @@ own timers never wait on sim time). One tick, in order:
      zeros once it is older than setpoint_timeout_s (sim time): `control_mode` says which
      ('nominal', 'recovery', 'stopped'). Setting accept_setpoints false hands control back to
      the nominal controller (setpoints are then ignored) until it is set true again;
-  2. the injected fault becomes active once the sim time reaches fault_start_time;
+  2. each injected fault becomes active once the sim time reaches its start time (any number
+     of faults, any times: fault_injection.py says how the shorthand fault_thruster /
+     fault_type / fault_value / fault_start_time and the parallel arrays fault_thrusters /
+     fault_types / fault_values / fault_start_times make the list);
   3. Gaussian command noise (command_noise_std) is added, then core.rollout.simulate_step
      saturates, applies the faults, the rotor lag and the dynamics (with the model-mismatch
      scales and the current);
@@ -34,7 +37,11 @@ own timers never wait on sim time). One tick, in order:
      thruster_state_msg): position the noisy commands after saturation, before faults, effort
      the thrust of each rotor, faults applied, with sensor noise (N). One stamped message, so
      the fault monitor pairs a command with its thrust and times them as they were taken.
-The true fault is logged, never published: the fault monitor has to find it.
+The true faults are logged, never published: the fault monitor has to find them. A fault setting
+that cannot be injected (arrays of different lengths, an unknown kind or thruster, a value out of
+range, a thruster failing twice) is refused with the reason and changes nothing; an empty or an
+integer array given for a string or double one (what `ros2 param set` makes of `[]` and
+`[0, 4]`) is taken as meant (_coerce_arrays).
 
 QoS: `odometry` and `thruster_state` are reliable, volatile, keep last 10, which serves reliable
 subscribers (RViz's default) and best-effort ones (sensor data) alike; a `goal` is taken from
@@ -54,7 +61,7 @@ from dataclasses import replace
 from enum import StrEnum
 import math
 
-from auv_fault_recovery import conversions
+from auv_fault_recovery import conversions, fault_injection
 from auv_fault_recovery.core.control import NominalController
 from auv_fault_recovery.core.model import default_vehicle_config_path, dynamics, FaultState, \
     load_vehicle_config, VehicleConfig
@@ -81,7 +88,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
 
-FAULT_TYPES = ('none', 'dead', 'partial', 'stuck', 'inverted')
+FAULT_TYPES = fault_injection.FAULT_TYPES
+# The fault arrays' types: declared statically typed, empty by default.
+FAULT_ARRAYS = {'fault_thrusters': Parameter.Type.STRING_ARRAY,
+                'fault_types': Parameter.Type.STRING_ARRAY,
+                'fault_values': Parameter.Type.DOUBLE_ARRAY,
+                'fault_start_times': Parameter.Type.DOUBLE_ARRAY}
+ARRAY_TYPES = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.INTEGER_ARRAY,
+               Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING_ARRAY)
 
 
 class ControlMode(StrEnum):
@@ -139,6 +153,7 @@ class MockVehicleNode(ManagedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('mock_vehicle_node', **kwargs)
         self._ready = False
+        self.add_pre_set_parameters_callback(self._coerce_arrays)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -170,8 +185,7 @@ class MockVehicleNode(ManagedNode):
         self._controller = NominalController(self.vehicle)
         self._healthy = FaultState.healthy(n)
         self._faults = self._healthy
-        self._requested_fault = self._healthy
-        self._fault_start_ns = 0
+        self._fault_events: list = []           # [(start ns, the fault set from then on)]
         self._setpoint: np.ndarray | None = None
         self._setpoint_ns = 0
         self._mode = ControlMode.NOMINAL                # published at the activation
@@ -262,12 +276,27 @@ class MockVehicleNode(ManagedNode):
         d('thrust_noise_std', 1.0, 'Noise std of the measured thrust (thruster_state effort), N',
           float_range=(0.0, 100.0))
         d('fault_thruster', -1, f'Index of the thruster to break, 0..{n - 1} '
-          f'{self.vehicle.thruster_names}; -1 = none', integer_range=(-1, n - 1))
+          f'{self.vehicle.thruster_names}; -1 = none. The single-fault shorthand: one more '
+          'fault beside the arrays (fault_thrusters ...), on another thruster',
+          integer_range=(-1, n - 1))
         d('fault_value', 0.0, 'Efficiency in [0, 1] for partial, command for stuck',
           float_range=(-1.0, 1.0))
         d('fault_start_time', 0.0, 'Sim time, s, from which the fault is active (0: as soon '
-          'as set)', float_range=(0.0, 1e9))
-        d('fault_type', 'none', f'Injected fault: one of {FAULT_TYPES}')
+          'as set); also the start of the array faults when fault_start_times is empty',
+          float_range=(0.0, fault_injection.START_LIMIT_S))
+        d('fault_type', 'none', f'Injected fault: one of {FAULT_TYPES}; set it last')
+        self._declare_array('fault_thrusters', 'Faults, any number, as parallel arrays: the '
+                            'thruster of each, by name or index (e.g. [surge_port, sway] or '
+                            '[0, 4]); one entry per entry of fault_types')
+        self._declare_array('fault_values', 'Value of each array fault: efficiency in [0, 1] '
+                            'for partial, command for stuck, ignored for dead and inverted; '
+                            'one per fault, or empty (all 0)')
+        self._declare_array('fault_start_times', 'Sim time, s, from which each array fault '
+                            'is active; one per fault, or empty (all at fault_start_time)')
+        self._declare_array('fault_types', f'Kind of each array fault, one of '
+                            f'{fault_injection.KINDS}; empty: no array fault. Set it last (or '
+                            'all the arrays at once): its length is the number of faults, and '
+                            'a set the arrays do not agree on is refused with the reason')
         d('damping_scale', 1.0, 'Model mismatch: factor on the true linear and quadratic '
           'damping', float_range=(0.1, 10.0))
         d('thrust_scale', 1.0, "Model mismatch: factor on every thruster's true max thrust",
@@ -277,48 +306,56 @@ class MockVehicleNode(ManagedNode):
         d('current_east', 0.0, 'Constant water current, east component, m/s',
           float_range=(-3.0, 3.0))
 
+    def _declare_array(self, name: str, description: str) -> None:
+        """Declare a fault array, statically typed and empty unless overridden."""
+        # rclpy infers byte[] from an empty default: declare the type, then set the empty value.
+        self.declare_parameter(name, FAULT_ARRAYS[name], ParameterDescriptor(
+            description=description))
+        if self.get_parameter_or(name).type_ == Parameter.Type.NOT_SET:
+            self.set_parameters([Parameter(name, FAULT_ARRAYS[name], [])])
+
     def _value(self, name: str, pending: dict):
         if name in pending:
             return pending[name]
-        return self.get_parameter(name).value if self.has_parameter(name) else None
+        return self.get_parameter_or(name).value       # None: not declared (or set) yet
+
+    def _coerce_arrays(self, parameters: list[Parameter]) -> list[Parameter]:
+        """
+        Take an empty array of any type, or integers for doubles or strings, as meant.
+
+        `ros2 param set` sends `[]` as an empty bool[], `[0, 4]` as an int[] and `[1]` too: the
+        fault arrays' declared types would refuse them for their type alone.
+        """
+        coerced = []
+        for parameter in parameters:
+            wanted = FAULT_ARRAYS.get(parameter.name)
+            if wanted is not None and parameter.type_ != wanted and \
+                    parameter.type_ in ARRAY_TYPES:
+                values = list(parameter.value)
+                if not values:
+                    parameter = Parameter(parameter.name, wanted, [])
+                elif parameter.type_ == Parameter.Type.INTEGER_ARRAY:
+                    convert = str if wanted == Parameter.Type.STRING_ARRAY else float
+                    parameter = Parameter(parameter.name, wanted, [convert(v) for v in values])
+            coerced.append(parameter)
+        return coerced
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Reject fault settings that do not make sense together, with the reason."""
         pending = {p.name: p.value for p in parameters}
-        if not {'fault_type', 'fault_thruster', 'fault_value'} & set(pending):
+        if not set(fault_injection.PARAMETERS) & set(pending):
             return SetParametersResult(successful=True)
-        kind = self._value('fault_type', pending) or 'none'
-        index = self._value('fault_thruster', pending)
-        value = self._value('fault_value', pending)
         try:
-            self._fault_from(kind, -1 if index is None else index,
-                             0.0 if value is None else value)
+            self._fault_list(lambda name: self._value(name, pending))
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
-    def _fault_from(self, kind: str, index: int, value: float) -> FaultState:
-        """Return the fault state a (type, thruster, value) setting asks for; ValueError if bad."""
-        n = self.vehicle.thruster_count
-        healthy = FaultState.healthy(n)
-        if kind not in FAULT_TYPES:
-            raise ValueError(f'fault_type must be one of {FAULT_TYPES}, got {kind!r}')
-        if kind == 'none':
-            return healthy
-        if not (0 <= index < n):
-            raise ValueError(f'fault_type {kind!r} needs fault_thruster in 0..{n - 1} '
-                             f'{self.vehicle.thruster_names}, got {index}; set fault_thruster '
-                             'first')
-        if kind == 'partial' and not (0.0 <= value <= 1.0):
-            raise ValueError(f'a partial fault needs fault_value (efficiency) in [0, 1], got '
-                             f'{value}')
-        thruster = self.vehicle.thrusters[index]
-        if kind == 'stuck' and not (thruster.command_min <= value <= thruster.command_max):
-            raise ValueError(f'a stuck fault needs fault_value (command) within '
-                             f'{thruster.name} limits [{thruster.command_min}, '
-                             f'{thruster.command_max}], got {value}')
-        return healthy.with_fault(index, kind=kind,
-                                  value=value if kind in ('partial', 'stuck') else None)
+    def _fault_list(self, value) -> list:
+        """Return the InjectedFaults the fault parameters (value(name)) ask for; ValueError."""
+        return fault_injection.fault_list(
+            {name: value(name) for name in fault_injection.PARAMETERS},
+            self.vehicle.thruster_names, (self.vehicle.command_min, self.vehicle.command_max))
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         """Apply changed parameters (after construction; the constructor applies them all)."""
@@ -358,14 +395,15 @@ class MockVehicleNode(ManagedNode):
             if not self._accept_setpoints and self._setpoint is not None:
                 self._setpoint = None
                 self._controller.reset()
-        if changed('fault_type', 'fault_thruster', 'fault_value', 'fault_start_time'):
-            self._requested_fault = self._fault_from(
-                get('fault_type').value, get('fault_thruster').value, get('fault_value').value)
-            self._fault_start_ns = int(round(get('fault_start_time').value * 1e9))
+        if changed(*fault_injection.PARAMETERS):
+            faults = self._fault_list(lambda name: get(name).value)
+            self._fault_events = [
+                (int(round(start * 1e9)), state)
+                for start, state in fault_injection.fault_events(faults,
+                                                                 self.vehicle.thruster_count)]
             if names is not None:
-                self.get_logger().info(
-                    f'fault request: {self._describe(self._requested_fault)} from sim time '
-                    f'{self._fault_start_ns * 1e-9:g} s')
+                self.get_logger().info('fault request: ' + fault_injection.describe(
+                    faults, self.vehicle.thruster_names) + ' (sim time)')
 
     def _timer_period_s(self) -> float:
         return self._dt / self.get_parameter('real_time_factor').value
@@ -446,7 +484,11 @@ class MockVehicleNode(ManagedNode):
         return np.zeros(self.vehicle.thruster_count)
 
     def _update_faults(self, now_ns: int) -> None:
-        active = self._requested_fault if now_ns >= self._fault_start_ns else self._healthy
+        active = self._healthy
+        for start_ns, faults in self._fault_events:     # in time order, each the whole set
+            if now_ns < start_ns:
+                break
+            active = faults
         if active != self._faults:
             self._faults = active
             self.get_logger().warn(f'true fault at sim time {now_ns * 1e-9:.2f} s: '

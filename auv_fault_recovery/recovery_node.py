@@ -448,6 +448,7 @@ class RecoveryNode(ManagedNode):
                    'fourier_order': setup.basis_order, 'target': list(setup.target),
                    'thrusters': list(self._vehicle.thruster_names),
                    'driven': list(setup.driven), 'start_state': list(setup.start),
+                   'current_ned': list(setup.current),
                    'basis_horizon_s': setup.basis.horizon, 'basis_offset_s': setup.basis_offset,
                    'kind': active.kind, 'strategy': self._values['strategy'],
                    'setpoints': plan.setpoints.tolist(), **plan.summary()}

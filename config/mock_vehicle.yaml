@@ -59,10 +59,24 @@
     # Fault injection (at run time: ros2 param set /mock_vehicle_node fault_thruster 0, then
     # fault_type dead). Thruster order: 0 surge_port, 1 surge_starboard, 2 heave_bow,
     # 3 heave_stern, 4 sway (config/girona500.yaml). -1 / 'none' = healthy.
+    # The single-fault shorthand: one fault, beside those of the arrays below.
     fault_thruster: -1
     fault_type: 'none'           # none | dead | partial | stuck | inverted
     fault_value: 0.0             # partial: efficiency in [0, 1] (ADPRL 2014); stuck: command
-    fault_start_time: 0.0        # sim s; 0 = as soon as set
+    fault_start_time: 0.0        # sim s; 0 = as soon as set (also the arrays' default start)
+    # Any number of faults, any times (issue #30): parallel arrays, one entry per fault, e.g.
+    #   fault_thrusters: ['surge_port', 'sway']     (names, or indices: ['0', '4'])
+    #   fault_types: ['dead', 'partial']
+    #   fault_values: [0.0, 0.5]                    (or [] : all 0; needed for partial / stuck)
+    #   fault_start_times: [10.0, 12.0]             (or [] : all at fault_start_time)
+    # An empty fault_types is no array fault. A thruster fails once in the list (the
+    # shorthand's included); a set the arrays do not agree on is refused with the reason. At run
+    # time set fault_types last (ros2 param set ... fault_types "[dead, partial]"), or all four
+    # at once through the set_parameters_atomically service; "[]" empties one.
+    fault_thrusters: []
+    fault_types: []
+    fault_values: []
+    fault_start_times: []
 
     # Model mismatch of the truth against the planning model (1.0 = none) and a constant current
     # (0 = still water): robustness tests only.

@@ -19,6 +19,7 @@ The end-to-end test takes about a minute; select it with `-k demo_end_to_end`, s
 `-m "not ros"` (the helper tests need no ROS).
 """
 
+import contextlib
 import csv
 import json
 import math
@@ -38,7 +39,8 @@ import pytest
 from repo_paths import console_script
 
 RESULT = re.compile(r'^RESULT reached=(true|false) final_error_m=(\S+) detect_s=(\S+) '
-                    r'plan_s=(\S+) selected=(\S+) isolated=(true|false)$')
+                    r'plan_s=(\S+) selected=(\S+) isolated=(true|false) faults=(\S+) '
+                    r'infeasible=(true|false) fallback=(\S+)$')
 DEMO_TIMEOUT_S = 900.0
 FIGURES = ('fig3_final_positions.png', 'fig4_paths.png', 'fig5_commands.png',
            'closed_loop.png', 'comparison.png')
@@ -57,9 +59,11 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert lines, log
     match = RESULT.match(lines[-1])
     assert match, log
-    reached, final_error, detect_s, plan_s, selected, isolated = match.groups()
+    reached, final_error, detect_s, plan_s, selected, isolated, faults, infeasible, fallback = \
+        match.groups()
     assert process.returncode == 0, log
     assert reached == 'true' and isolated == 'true', log
+    assert (faults, infeasible, fallback) == ('surge_port:dead@4.5', 'false', 'none'), log
     assert float(final_error) <= analysis.REACH_TOLERANCE_M
     assert 0.0 < float(detect_s) < mission.DETECT_TIMEOUT_S
     assert float(plan_s) > 0.0
@@ -170,11 +174,14 @@ def test_recovery_plan_is_the_first_after_the_last_fault_change() -> None:
 
 def test_result_line_format() -> None:
     line = summary.result_line({'reached': True, 'final_error_m': 0.1234, 'detect_s': 0.2,
-                                'plan_s': 3.05, 'selected': 2, 'isolated': True})
+                                'plan_s': 3.05, 'selected': 2, 'isolated': True,
+                                'faults': ['surge_port:dead@4.5', 'sway:partial:0.5@9']})
     assert line == 'RESULT reached=true final_error_m=0.123 detect_s=0.200 plan_s=3.050 ' \
-        'selected=2 isolated=true'
+        'selected=2 isolated=true faults=surge_port:dead@4.5,sway:partial:0.5@9 ' \
+        'infeasible=false fallback=none'
     match = RESULT.match(summary.result_line({'reached': False, 'final_error_m': math.nan}))
-    assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none', 'false')
+    assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none', 'false', 'none',
+                                        'false', 'none')
 
 
 def test_a_usage_error_still_ends_with_the_result_line(capsys) -> None:
@@ -202,6 +209,85 @@ def test_options_reach_the_nodes() -> None:
     for bad in bad_options:
         with pytest.raises(SystemExit):
             scenario.parse_args(bad, names)
+
+
+LIMITS = (VEHICLE.command_min, VEHICLE.command_max)
+
+
+def _specs(argv: list) -> list:
+    args = scenario.parse_args(argv, VEHICLE.thruster_names, LIMITS)
+    return [fault.spec(VEHICLE.thruster_names) for fault in args.faults]
+
+
+def test_add_fault_builds_the_fault_list() -> None:
+    # Without --add-fault the single fault is the fault, as before.
+    assert _specs([]) == ['surge_port:dead@4.5']
+    assert _specs(['--thruster', '4', '--fault', 'partial', '--fault-value', '0.5',
+                   '--fault-time', '2']) == ['sway:partial:0.5@2']
+    # With it the default single fault stays out; names or indices; @ after the goal, else
+    # --fault-time.
+    assert _specs(['--add-fault', 'surge_port:dead', '--add-fault', 'sway:partial:0.5@9']) == \
+        ['surge_port:dead@4.5', 'sway:partial:0.5@9']
+    assert _specs(['--fault-time', '3', '--add-fault', '1:stuck:-0.4',
+                   '--add-fault', '2:inverted@0']) == \
+        ['surge_starboard:stuck:-0.4@3', 'heave_bow:inverted@0']
+    # A single-fault option given beside --add-fault adds that fault.
+    assert _specs(['--thruster', 'heave_stern', '--add-fault', 'sway:dead@1']) == \
+        ['heave_stern:dead@4.5', 'sway:dead@1']
+    assert _specs(['--fault', 'inverted', '--add-fault', 'sway:dead']) == \
+        ['surge_port:inverted@4.5', 'sway:dead@4.5']
+
+
+@pytest.mark.parametrize('spec, message', [
+    ('rudder:dead', "unknown thruster 'rudder'"),
+    ('7:dead', 'thruster index 7 is out of range'),
+    ('sway:burnt', "unknown fault kind 'burnt'"),
+    ('sway:partial:1.5', 'partial fault needs VALUE (efficiency) in [0, 1]'),
+    ('sway:stuck:0.9', 'within sway limits [-0.5, 0.5]'),
+    ('sway:partial', 'a partial fault needs a VALUE'),
+    ('sway:dead:0.5', 'a dead fault takes no VALUE'),
+    ('sway:partial:half', "VALUE 'half' is not a number"),
+    ('sway:dead@-1', 'SECONDS must be >= 0'),
+    ('sway:dead@soon', "SECONDS 'soon' is not a number"),
+    ('sway', 'is not THRUSTER:KIND[:VALUE][@SECONDS]'),
+    ('sway:dead@', 'is not THRUSTER:KIND[:VALUE][@SECONDS]'),
+])
+def test_a_bad_add_fault_is_a_usage_error_saying_why(capsys, spec: str, message: str) -> None:
+    with pytest.raises(SystemExit) as stop:
+        scenario.parse_args(['--add-fault', spec], VEHICLE.thruster_names, LIMITS)
+    assert stop.value.code == scenario.EXIT_USAGE
+    assert message in capsys.readouterr().err
+
+
+def test_a_thruster_failing_twice_is_a_usage_error(capsys) -> None:
+    for argv in (['--add-fault', '0:dead', '--add-fault', 'surge_port:inverted'],
+                 ['--thruster', 'sway', '--add-fault', '4:dead']):
+        with pytest.raises(SystemExit):
+            scenario.parse_args(argv, VEHICLE.thruster_names, LIMITS)
+        assert 'fails twice' in capsys.readouterr().err
+    # demo.main ends a usage error with the RESULT line and code 2, as any other.
+    assert demo.main(['--add-fault', 'sway:burnt']) == scenario.EXIT_USAGE
+    assert RESULT.match(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_the_faults_reach_the_mock_vehicle_as_its_arrays() -> None:
+    args = scenario.parse_args(['--add-fault', 'surge_port:dead', '--add-fault',
+                                'sway:partial:0.5@9'], VEHICLE.thruster_names, LIMITS)
+    request = mission.fault_request(args.faults, 100.0, VEHICLE.thruster_names)
+    assert request == {'fault_thrusters': ['surge_port', 'sway'],
+                       'fault_types': ['dead', 'partial'], 'fault_values': [0.0, 0.5],
+                       'fault_start_times': [104.5, 109.0]}
+    # The mock's own check takes what the demo sends (the same rules, fault_injection.py).
+    from auv_fault_recovery import fault_injection
+    faults = fault_injection.fault_list(request, VEHICLE.thruster_names, LIMITS)
+    assert [(f.thruster, f.kind, f.value, f.start_s) for f in faults] == \
+        [(0, 'dead', 0.0, 104.5), (4, 'partial', 0.5, 109.0)]
+    [(at, first), (later, both)] = fault_injection.fault_events(faults, VEHICLE.thruster_count)
+    assert (at, later) == (104.5, 109.0)
+    assert first == FaultState.with_dead(VEHICLE.thruster_count, [0])
+    assert both == first.with_fault(4, kind='partial', value=0.5)
+    entries = mission.injected_faults(args.faults, 100.0, VEHICLE.thruster_names)
+    assert [(e['name'], e['sim_s']) for e in entries] == [('surge_port', 104.5), ('sway', 109.0)]
 
 
 def _synthetic_run(tmp_path: Path) -> tuple:
@@ -378,6 +464,135 @@ def test_conditions_are_the_mock_vehicles_parameters_and_fault() -> None:
     assert nominal.current_ned is None and nominal.faults is None
     with pytest.raises(ValueError):
         comparison.RunConditions(damping_scale=0.0)
+
+
+def _double_fault(tmp_path: Path, names: list) -> dict:
+    """Return the synthetic run's record with surge_port dead and sway partial 0.5 injected."""
+    record, _, _ = _synthetic_run(tmp_path)
+    n = VEHICLE.thruster_count
+    both = FaultState.with_dead(n, [0]).with_fault(4, kind='partial', value=0.5)
+    args = scenario.parse_args([a for name in names for a in ('--add-fault', name)],
+                               VEHICLE.thruster_names, LIMITS)
+    record['injected_faults'] = mission.injected_faults(args.faults, 0.0, VEHICLE.thruster_names)
+    record['fault_request'] = mission.fault_request(args.faults, 0.0, VEHICLE.thruster_names)
+    record['fault_injected_s'], record['fault_detected_s'] = 4.5, 4.7
+    record['recovery_parameters']['deadline_s'] = 0.8       # what the summary prints
+    # The monitor names surge_port first, then both; the plan answers the set.
+    record['faults'] = [(0.0, 0.0, FaultState.healthy(n)),
+                        (4.7, 1.0, FaultState.with_dead(n, [0])), (10.2, 1.5, both)]
+    return record
+
+
+def test_a_run_with_two_faults_names_both_and_flies_the_whole_set(tmp_path: Path,
+                                                                  capsys) -> None:
+    record = _double_fault(tmp_path, ['surge_port:dead', 'sway:partial:0.5@9'])
+    record['statuses'].append((22.0, 3.0, {'state': 'done'}))
+    result = analysis.analyse_run(record)
+    assert result['faults'] == ['surge_port:dead@4.5', 'sway:partial:0.5@9']
+    assert [(row['name'], row['isolated_s'], row['reported']) for row in result['isolations']] \
+        == [('surge_port', 4.7, 'dead'), ('sway', 10.2, 'partial')]
+    assert result['isolated'] is True and result['detect_s'] == pytest.approx(0.2)
+    match = RESULT.match(summary.result_line(result))
+    assert match and match.group(7) == 'surge_port:dead@4.5,sway:partial:0.5@9'
+    assert match.group(8) == 'false' and match.group(9) == 'none'
+    # The comparison's physics has the whole injected set.
+    conditions = comparison.RunConditions.from_record(record, VEHICLE.thruster_count)
+    assert conditions.faults == FaultState.with_dead(VEHICLE.thruster_count, [0]).with_fault(
+        4, kind='partial', value=0.5)
+    assert conditions.as_dict()['faults'] == ['dead', 'healthy', 'healthy', 'healthy',
+                                              'partial']
+    # The current the plan was computed in: the first planning status after the last change.
+    assert analysis.planned_current(record) is None
+    record['statuses'][:0] = [
+        (4.8, 1.2, {'state': 'planning', 'current_estimate_ned': [0.0, 0.0, 0.0]}),
+        (10.3, 1.6, {'state': 'planning', 'current_estimate_ned': [-0.02, 0.01, 0.0]}),
+        (10.4, 1.7, {'state': 'planning', 'current_estimate_ned': [-0.03, 0.01, 0.0]})]
+    assert analysis.planned_current(record) == [-0.02, 0.01, 0.0]
+    args = scenario.parse_args([], VEHICLE.thruster_names)
+    summary.print_summary(record, result, args, VEHICLE.thruster_names)
+    out = capsys.readouterr().out
+    assert '2 faults surge_port:dead@4.5, sway:partial:0.5@9' in out
+    assert 'sway:partial:0.5@9 (sim 9.00 s, mission 9.00 s): isolated 1.200 s' in out
+    assert 'named although' not in out
+    # A fault never named, and a thruster named that did not fail, are both said.
+    record['faults'][2] = (10.2, 1.5, FaultState.with_dead(VEHICLE.thruster_count, [0, 1]))
+    result = analysis.analyse_run(record)
+    assert result['isolated'] is False and result['detected'] is True
+    summary.print_summary(record, result, args, VEHICLE.thruster_names)
+    out = capsys.readouterr().out
+    assert 'sway:partial:0.5@9 (sim 9.00 s, mission 9.00 s): NOT ISOLATED' in out
+    assert 'named although no fault was injected on it: surge_starboard' in out
+    assert analysis.wrongly_named(record, VEHICLE.thruster_names) == ['surge_starboard']
+
+
+def _infeasible_record(tmp_path: Path) -> dict:
+    """Return a run whose fault set (surge_port and sway dead) cannot be steered: surfacing."""
+    record = _double_fault(tmp_path, ['surge_port:dead', 'sway:dead'])
+    n = VEHICLE.thruster_count
+    record['faults'][2] = (4.8, 1.1, FaultState.with_dead(n, [0, 4]))
+    record['plans'] = []
+    reason = ("infeasible: the usable thrusters ['surge_starboard'] span only 1 of the planar "
+              'directions (surge, sway, yaw): lost directions surge, sway, yaw; the vehicle '
+              'cannot be steered to a point in the plane; fallback (surface): surfacing at '
+              '0.1 m/s')
+    record['statuses'] = [(4.9, 1.2, {'state': 'failed', 'reason': reason})]
+    # Up at 0.1 m/s from 5 m: the mission watched the fallback until the surface.
+    record['odometry'] = [(t, 0.9, 0.0, max(0.05, 5.0 - 0.1 * max(0.0, t - 5.0)), 0.0, 0.0)
+                          for t in np.arange(0.0, 55.0, 0.5)]
+    record.update(infeasible_s=5.0, fallback_end_s=54.5, infeasible_reason=reason)
+    return record
+
+
+def test_an_infeasible_set_ends_with_the_fallback_and_says_so(tmp_path: Path,
+                                                              capsys) -> None:
+    record = _infeasible_record(tmp_path)
+    result = analysis.analyse_run(record)
+    assert result['infeasible'] is True and result['fallback'] == 'surface'
+    assert result['reached'] is False and result['isolated'] is True
+    assert result['mission_end_s'] == 54.5
+    assert result['final_error_m'] == pytest.approx(2.0 - 0.9)     # goal (2, 0), at x 0.9
+    assert result['depth_at_infeasible_m'] == pytest.approx(5.0) and \
+        result['final_depth_m'] < 0.2
+    line = summary.result_line(result)
+    match = RESULT.match(line)
+    assert match and match.group(1) == 'false' and match.group(5) == 'none'
+    assert match.group(7) == 'surge_port:dead@4.5,sway:dead@4.5'
+    assert (match.group(8), match.group(9)) == ('true', 'surface')
+    args = scenario.parse_args([], VEHICLE.thruster_names)
+    summary.print_summary(record, result, args, VEHICLE.thruster_names)
+    out = capsys.readouterr().out
+    assert 'recovery: INFEASIBLE at sim 5.00 s: infeasible: ' in out
+    assert 'lost directions surge, sway, yaw' in out
+    assert 'fallback flown: surface' in out and 'depth 5.00 m -> 0.0' in out
+    assert 'NOT reached: the fault set is infeasible' in out
+    assert mission.is_infeasible(record['statuses'][-1][2])
+    assert not mission.is_infeasible({'state': 'failed', 'reason': 'planning error: x'})
+    assert mission.fallback_watch_s({'infeasible_action': 'surface',
+                                     'surface_rate_mps': 0.1}, 5.0) == \
+        pytest.approx(50.0 + mission.FALLBACK_MARGIN_S)
+    assert mission.fallback_watch_s({'infeasible_action': 'stop'}, 5.0) == \
+        mission.FALLBACK_WATCH_S
+
+
+def test_an_infeasible_run_exits_with_its_own_code(tmp_path: Path, monkeypatch,
+                                                   capsys) -> None:
+    # demo.main on a recorded run (no nodes): the RESULT line last, exit code 3, the report.
+    record = _infeasible_record(tmp_path)
+    monkeypatch.setattr(demo, 'ros_environment', lambda: contextlib.nullcontext(0))
+    monkeypatch.setattr(demo.mission, 'run', lambda args, output, vehicle: dict(record))
+    output = tmp_path / 'report'
+    code = demo.main(['--add-fault', 'surge_port:dead', '--add-fault', 'sway:dead',
+                      '--output', str(output), '--no-report'])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert code == scenario.EXIT_INFEASIBLE == 3, lines[-20:]
+    assert RESULT.match(lines[-1]) and 'infeasible=true fallback=surface' in lines[-1]
+    results = json.loads((output / 'results.json').read_text())
+    assert results['result']['infeasible'] is True
+    assert [f['name'] for f in results['scenario']['injected_faults']] == ['surge_port', 'sway']
+    # The same run reached: 0; missed: 1.
+    record.pop('infeasible_s')
+    record['statuses'] = [(4.9, 1.2, {'state': 'done'})]
+    assert demo.main(['--output', str(output), '--no-report']) == scenario.EXIT_MISSED
 
 
 @pytest.mark.ros

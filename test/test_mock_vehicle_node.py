@@ -358,6 +358,47 @@ def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
     stream.stop()
 
 
+def test_fault_arrays_and_the_shorthand_break_several_thrusters(vehicle, probe) -> None:
+    """The shorthand is one more fault beside the arrays; each starts at its own time."""
+    node = vehicle(command_noise_std=0.0, thrust_noise_std=1.0, setpoint_timeout_s=30.0)
+    feedback = subscribe_thruster_state(probe, node)
+    setpoint = np.array([0.5, 0.5, 0.3, 0.3, 0.3])
+    stream = SetpointStream(probe, node, setpoint)
+    healthy = VEHICLE.max_thrust * setpoint * np.abs(setpoint)
+
+    def settled(msgs, expected, count=25):
+        recent = msgs[-count:]
+        return len(recent) == count and all(
+            np.all(np.abs(np.array(m.effort) - expected) < 5.0) for m in recent)
+
+    assert feedback.wait_for(lambda msgs: settled(msgs, healthy), WAIT_S)
+    later = latest_sim_s(probe, node) + 3.0
+    [result] = set_parameters(probe, node, atomically=True, fault_thruster=0,
+                              fault_type='dead', fault_thrusters=['heave_bow', '4'],
+                              fault_types=['partial', 'inverted'], fault_values=[0.5, 0.0],
+                              fault_start_times=[0.0, later])
+    assert result.successful, result.reason
+    first = healthy.copy()
+    first[0] = 0.0
+    first[2] *= 0.5
+    assert feedback.wait_for(lambda msgs: settled(msgs, first), WAIT_S)
+    both = first.copy()
+    both[4] = -healthy[4]
+    assert feedback.wait_for(lambda msgs: settled(msgs, both), WAIT_S)
+    assert np.allclose(feedback.snapshot()[-1].position, setpoint)     # still commanded
+    match = re.search(r'true fault at sim time ([0-9.]+) s: surge_port dead .* sway inverted',
+                      node.log())
+    assert match and abs(float(match.group(1)) - later) <= 0.005 + STEP_NS * 1e-9, node.log()
+    # Emptying fault_types repairs the array faults (an empty list, whatever its type:
+    # test_multi_fault_nodes.py sends ros2 param's bool[]); the shorthand's stays.
+    [result] = set_parameters(probe, node, fault_types=[])
+    assert result.successful, result.reason
+    alone = healthy.copy()
+    alone[0] = 0.0
+    assert feedback.wait_for(lambda msgs: settled(msgs, alone), WAIT_S)
+    stream.stop()
+
+
 def latest_sim_s(probe, node: NodeProcess) -> float:
     """Return the node's sim time now, from a fresh odometry message."""
     odometry = subscribe_odometry(probe, node)

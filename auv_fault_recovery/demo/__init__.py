@@ -13,18 +13,21 @@
 # limitations under the License.
 
 """
-The recovery demo (`make demo`, `recovery_demo`): a thruster dies; the vehicle recovers.
+The recovery demo (`make demo`, `recovery_demo`): thrusters fail; the vehicle recovers.
 
 Three processes, one per node, on loopback DDS in a ROS domain of their own: mock_vehicle_node
 (the vehicle, its nominal controller, the clock source at --rtf times real time),
 fault_monitor_node and recovery_node (both on sim time). The demo itself is a fourth process
-with one rclpy node (the observer) that publishes the goal, breaks the thruster through the mock
-vehicle's parameter service, and records what the nodes publish. The fault monitor isolates the
-fault, the recovery node holds while it plans, then flies the selected policy (replanning on its
-defaults) and reports done; the demo analyses the run, compares it with the baselines under the
-mock vehicle's real conditions, prints the summary and writes the report (default
-results/demo-<date>-<time>). The last printed line is always the RESULT line (summary.py), and
-the exit code is 0 only when the vehicle reached the goal.
+with one rclpy node (the observer) that publishes the goal, breaks the thrusters (one fault, or
+any number with --add-fault, each at its time) through the mock vehicle's parameter service, and
+records what the nodes publish. The fault monitor isolates the faults, the recovery node holds
+while it plans, then flies the selected policy (replanning on its defaults) and reports done; an
+unsteerable fault set makes it fail at once and fly its fallback (infeasible_action). The demo
+analyses the run, compares it with the baselines under the mock vehicle's real conditions,
+prints the summary and writes the report (default results/demo-<date>-<time>). The last printed
+line is always the RESULT line (summary.py). Exit codes (scenario.py): 0 the vehicle reached the
+goal; 1 it did not, or the run failed; 2 a usage error; 3 the fault set was infeasible and the
+fallback flew.
 
 One job per module:
   scenario.py      the command line, the mission's constants, each node's parameters;
@@ -48,7 +51,8 @@ from auv_fault_recovery.demo import comparison, mission, summary
 from auv_fault_recovery.demo.analysis import analyse_run
 from auv_fault_recovery.demo.processes import ros_environment
 from auv_fault_recovery.demo.report_files import write_report
-from auv_fault_recovery.demo.scenario import build_parser, default_output, parse_args
+from auv_fault_recovery.demo.scenario import build_parser, default_output, EXIT_INFEASIBLE, \
+    EXIT_MISSED, EXIT_REACHED, parse_args
 
 # build_parser: what test/test_campaign.py (a campaign's replay command) imports from here.
 __all__ = ['build_parser', 'main']
@@ -65,7 +69,7 @@ def report_run(record: dict, result: dict, args, output, names: tuple) -> None:
     except (ValueError, KeyError) as error:
         print(f'recovery_demo: no analysis of the plan: {error}', flush=True)
     summary.print_summary(record, result, args, names, analysis)
-    summary.print_comparison(analysis)
+    summary.print_comparison(analysis, record)
     files = write_report(output, record, result, vars(args), analysis,
                          figures=not args.no_report)
     print(f'\nreport ({time.monotonic() - started:.1f} s): {output}')
@@ -74,12 +78,13 @@ def report_run(record: dict, result: dict, args, output, names: tuple) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the demo; return 0 only when the vehicle reached the goal within the tolerance."""
+    """Run the demo; return its exit code (0: the vehicle reached the goal; scenario.py)."""
     from auv_fault_recovery.core.model import load_default_vehicle
     result: dict[str, Any] = {'reached': False}
     vehicle = load_default_vehicle()
     try:
-        args = parse_args(sys.argv[1:] if argv is None else argv, vehicle.thruster_names)
+        args = parse_args(sys.argv[1:] if argv is None else argv, vehicle.thruster_names,
+                          (vehicle.command_min, vehicle.command_max))
     except SystemExit as stop:
         if stop.code:       # a usage error (argparse printed it): the RESULT line still ends
             print(summary.result_line(result), flush=True)
@@ -103,4 +108,6 @@ def main(argv: list[str] | None = None) -> int:
         traceback.print_exc()
         print('recovery_demo: failed with the error above', flush=True)
     print(summary.result_line(result), flush=True)
-    return 0 if complete and result.get('reached') else 1
+    if complete and result.get('reached'):
+        return EXIT_REACHED
+    return EXIT_INFEASIBLE if complete and result.get('infeasible') else EXIT_MISSED

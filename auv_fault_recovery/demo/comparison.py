@@ -30,8 +30,9 @@ the conditions the mock vehicle really had (RunConditions, read from its paramet
 mismatch (damping_scale on the linear and quadratic damping, thrust_scale on every thruster's
 maximum thrust, as mock_vehicle_node.truth_model), its constant current (current_north,
 current_east) and its command noise (command_noise_std, drawn like the node's noise with the
-node's seed), with the fault the demo injected. Each controller computes its commands on the
-onboard model (nominal vehicle, the faults the monitor reported); the physics is the truth.
+node's seed), with every fault the demo injected (the whole set, from the plan start). Each
+controller computes its commands on the onboard model (nominal vehicle, the faults the monitor
+reported); the physics is the truth.
   (a) no recovery: NominalController with every thruster assumed usable, while the failed one
       gives no thrust (the nominal controller keeps commanding it);
   (b) re-allocation: the re-allocation feedback law (core/feedback.ReallocationFeedback, what
@@ -67,7 +68,7 @@ from auv_fault_recovery.core.planning import COVARIANCE_METRICS, score_candidate
 from auv_fault_recovery.core.recovery import measured_state
 from auv_fault_recovery.core.sim import batched_rollout, command_noise, depth_hold_command, \
     loop_rollout, ROLE_DEPTH_HOLD, RolloutSetup
-from auv_fault_recovery.demo.analysis import flown_metrics, recovery_plan
+from auv_fault_recovery.demo.analysis import flown_metrics, injected_fault_state, recovery_plan
 import numpy as np
 
 METHODS = (
@@ -108,7 +109,7 @@ class RunConditions:
     current_north: float = 0.0          # m/s
     current_east: float = 0.0           # m/s
     command_noise_std: float = 0.0      # on the normalised commands
-    faults: FaultState | None = None    # the injected fault; None: the one the monitor reported
+    faults: FaultState | None = None    # every injected fault; None: the reported ones
     # The odometry's noise std (position m, roll/pitch/yaw rad, linear m/s, angular rad/s):
     # what every row's controller sees instead of the true state, as the recovery did.
     sensor_noise: tuple = (0.0, 0.0, 0.0, 0.0)
@@ -131,16 +132,9 @@ class RunConditions:
 
     @classmethod
     def from_record(cls, record: dict, thruster_count: int) -> 'RunConditions':
-        """Return the conditions of a run: the mock's parameters and the fault request."""
+        """Return the conditions of a run: the mock's parameters, the whole injected set."""
         mock = record.get('mock_parameters', {})
-        request = record.get('fault_request')
-        faults = None
-        if request is not None and request.get('fault_type') not in (None, 'none'):
-            kind = request['fault_type']
-            value = float(request.get('fault_value', 0.0))
-            faults = FaultState.healthy(thruster_count).with_fault(
-                int(request['fault_thruster']), kind=kind,
-                value=value if kind in ('partial', 'stuck') else None)
+        faults = injected_fault_state(record, thruster_count)
         return cls(damping_scale=float(mock.get('damping_scale', 1.0)),
                    thrust_scale=float(mock.get('thrust_scale', 1.0)),
                    current_north=float(mock.get('current_north', 0.0)),
@@ -204,7 +198,8 @@ def plan_setup(plan: dict, vehicle: VehicleConfig, faults: FaultState,
                         basis_order=int(plan['fourier_order']),
                         driven=tuple(int(j) for j in plan['driven']),
                         basis_horizon=plan.get('basis_horizon_s'),
-                        basis_offset=float(plan.get('basis_offset_s', 0.0)))
+                        basis_offset=float(plan.get('basis_offset_s', 0.0)),
+                        current=tuple(float(c) for c in plan.get('current_ned', (0.0, 0.0, 0.0))))
 
 
 def plan_thetas(plan: dict, setup: RolloutSetup) -> np.ndarray:
@@ -551,9 +546,9 @@ def analyse_plan(record: dict, result: dict | None = None, jobs: int = 1,
 
     None when the run produced no plan. Needs record['recovery_parameters'] (the node's
     parameters as read from its parameter service) and, for the comparison,
-    record['mock_parameters'] (the conditions) and record['fault_request'] (the injected
-    fault). result (analysis.analyse_run) adds row (e), the recovery as flown; mpc_runs > 0
-    row (f), the NMPC.
+    record['mock_parameters'] (the conditions) and record['injected_faults'] (every injected
+    fault; a single-fault record's fault_request). result (analysis.analyse_run) adds row (e),
+    the recovery as flown; mpc_runs > 0 row (f), the NMPC.
     """
     from auv_fault_recovery.core.model import default_vehicle_config_path, load_vehicle_config
 

@@ -13,19 +13,23 @@
 # limitations under the License.
 
 """
-The demo's mission: start the nodes, send the goal, break the thruster, follow the recovery.
+The demo's mission: start the nodes, send the goal, break the thrusters, follow the recovery.
 
 The sequence (mission.run): start the three node processes and wait until each answers its
 parameter service; read every node's parameters; wait until the clock runs steadily at the asked
 real-time factor (the recovery node scales its plan lead by the rate it measures); publish the
-goal (mission time 0) and set the fault on the mock vehicle through its parameter service with
-fault_start_time = mission start + --fault-time (sim); then follow the run with a live progress
-line until it ends:
-  - the recovery node reports done or failed after a plan (the recovery's end), or
-  - the fault was not isolated: the fault monitor reported nothing within DETECT_TIMEOUT_S of
-    the fault, so the nominal controller flies on (the demo says so once) and the mission ends
-    one recovery horizon (horizon_s) after the fault, the time a recovery would have had; a
-    later isolation starts the recovery as usual, or
+goal (mission time 0) and set the faults (args.faults, one or more) on the mock vehicle through
+its parameter service, all at once in its fault arrays, each with its start time = mission start
++ its mission time (sim); then follow the run with a live progress line until it ends:
+  - the recovery node reports done or failed after a plan (the recovery's end), once the last
+    fault has started, or
+  - the fault set is infeasible (the recovery node fails with 'infeasible: ... lost directions')
+    and flies its fallback: the mission watches it for fallback_watch_s (surface: until the
+    vehicle is up, at most the ascent's time + FALLBACK_MARGIN_S) and ends, or
+  - no fault was isolated: the fault monitor reported none of them within DETECT_TIMEOUT_S of
+    the first, so the nominal controller flies on (the demo says so once) and the mission ends
+    one recovery horizon (horizon_s) after the last fault, the time a recovery would have had;
+    a later isolation starts the recovery as usual, or
   - a node process exits, or the wall-clock timeout.
 A thruster the nominal controller hardly commands gives the monitor no evidence (its guard): on
 the default straight course that is the sway and the heave thrusters.
@@ -38,6 +42,7 @@ import sys
 import time
 from typing import Any
 
+from auv_fault_recovery import fault_injection
 from auv_fault_recovery.core.model import describe_faults
 from auv_fault_recovery.demo.observer import Observer
 from auv_fault_recovery.demo.processes import NODES, start_nodes, STARTUP_TIMEOUT_S, \
@@ -49,6 +54,9 @@ STEADY_TIMEOUT_S = 30.0
 DETECT_TIMEOUT_S = 10.0                 # sim s after the fault: then 'not isolated'
 REFRESH_S = 0.25                        # progress line refresh, wall
 PLAIN_PERIOD_S = 2.0                    # period of plain progress lines when not on a TTY
+FALLBACK_WATCH_S = 10.0                 # sim s of a hold_depth or stop fallback watched
+FALLBACK_MARGIN_S = 10.0                # sim s beyond the surfacing ascent's own time
+SURFACED_M = 0.1                        # depth at which a surfacing vehicle is up, m
 
 
 class Progress:
@@ -124,13 +132,42 @@ def _latest(store: list):
     return store[-1][2] if store else None
 
 
+def fault_request(faults: list, mission_start: float, names: tuple) -> dict:
+    """Return the mock vehicle's fault arrays for these faults (start: mission time + start)."""
+    return {'fault_thrusters': [names[f.thruster] for f in faults],
+            'fault_types': [f.kind for f in faults],
+            'fault_values': [float(f.value) for f in faults],
+            'fault_start_times': [float(mission_start + f.start_s) for f in faults]}
+
+
+def injected_faults(faults: list, mission_start: float, names: tuple) -> list:
+    """Return the faults as the record keeps them: as_dict, with the sim time of each start."""
+    return [{**f.as_dict(names), 'sim_s': float(mission_start + f.start_s)} for f in faults]
+
+
+def fallback_watch_s(recovery_parameters: dict, depth: float) -> float:
+    """Return how long (sim s) the mission watches the fallback of an infeasible fault set."""
+    if recovery_parameters.get('infeasible_action', 'surface') != 'surface':
+        return FALLBACK_WATCH_S
+    rate = float(recovery_parameters.get('surface_rate_mps', 0.1))
+    ascent = max(0.0, depth) / rate if rate > 0.0 else 0.0
+    return ascent + FALLBACK_MARGIN_S
+
+
+def is_infeasible(status: dict | None) -> bool:
+    """Return whether a recovery status is the failure of an unsteerable fault set."""
+    return bool(status) and status.get('state') == 'failed' and \
+        str(status.get('reason') or '').startswith('infeasible')
+
+
 def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
     """Run the scenario on the three nodes; return everything recorded and measured."""
     names = vehicle.thruster_names
     arguments = node_arguments(args)
     goal = (float(args.goal[0]), float(args.goal[1]), START[2])
     record: dict[str, Any] = {'node_arguments': arguments, 'goal': list(goal),
-                              'start': list(START), 'failure': None}
+                              'start': list(START), 'failure': None,
+                              'thruster_names': list(names)}
     observer = Observer(vehicle.thruster_count)
     processes: dict = {}
     progress = Progress()
@@ -163,43 +200,54 @@ def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
 
         mission_start = observer.sim_time
         observer.publish_goal(goal)
-        fault_time = mission_start + args.fault_time
-        fault = {'fault_thruster': args.thruster_index, 'fault_type': args.fault,
-                 'fault_value': float(args.fault_value), 'fault_start_time': fault_time}
-        ok, reason = observer.set_parameters('mock_vehicle_node', fault)
+        request = fault_request(args.faults, mission_start, names)
+        starts = request['fault_start_times']
+        fault_time, last_fault_time = min(starts), max(starts)
+        ok, reason = observer.set_parameters('mock_vehicle_node', request)
         set_at = observer.sim_time
         record.update(mission_start_s=mission_start, fault_injected_s=fault_time,
-                      fault_request=fault, fault_request_answered_s=set_at)
+                      last_fault_injected_s=last_fault_time, fault_request=request,
+                      injected_faults=injected_faults(args.faults, mission_start, names),
+                      fault_request_answered_s=set_at)
         if not ok:
-            record['failure'] = f'the mock vehicle rejected the fault: {reason}'
+            record['failure'] = f'the mock vehicle rejected the faults: {reason}'
             return record
         if set_at > fault_time:
             print(f'recovery_demo: warning: the fault request was answered at sim '
                   f'{set_at:.2f} s, after its start time {fault_time:.2f} s', flush=True)
         print(f'recovery_demo: goal ({goal[0]:g}, {goal[1]:g}, {goal[2]:g}) m NED sent at sim '
-              f'{mission_start:.2f} s; {names[args.thruster_index]} {args.fault} at sim '
-              f'{fault_time:.2f} s (mission {args.fault_time:g} s)', flush=True)
+              f'{mission_start:.2f} s; faults (mission time): '
+              f'{fault_injection.describe(args.faults, names)}', flush=True)
 
         horizon = float(record['recovery_parameters']['horizon_s'])
         lead = (float(record['recovery_parameters']['deadline_s']) +
                 float(record['recovery_parameters']['start_margin_s']))
         # A busy machine runs the clock slower than asked: expect the rate it measured.
         expected_rate = min(args.rtf, rate) if math.isfinite(rate) and rate > 0.0 else args.rtf
-        expected_wall = (args.fault_time + horizon + 5.0) / expected_rate + lead + 10.0
+        expected_wall = (last_fault_time - mission_start + horizon + 5.0) / expected_rate + \
+            lead + 10.0
         timeout = args.timeout if args.timeout is not None else 3.0 * expected_wall + 60.0
         run_deadline = time.monotonic() + timeout
         detected = None
-        thruster = args.thruster_index
+        thrusters = sorted({f.thruster for f in args.faults})
+        fallback_end = math.inf         # sim s: the end of the watch of an infeasible set
 
         def terminal() -> bool:
             status = _latest(observer.statuses)
+            if is_infeasible(status):
+                return observer.sim_time >= fallback_end or surfaced()
             return status is not None and status.get('state') in ('done', 'failed') and \
                 bool(observer.plans or status.get('state') == 'failed') and \
-                observer.sim_time > fault_time
+                observer.sim_time > last_fault_time
+
+        def surfaced() -> bool:
+            action = record['recovery_parameters'].get('infeasible_action', 'surface')
+            return action == 'surface' and bool(observer.odometry) and \
+                observer.odometry[-1][3] <= SURFACED_M
 
         # Without an isolated fault the nominal controller flies on; the mission then ends one
-        # recovery horizon after the fault, the time a recovery would have had.
-        unisolated_end = fault_time + horizon
+        # recovery horizon after the last fault, the time a recovery would have had.
+        unisolated_end = last_fault_time + horizon
         not_isolated = False
 
         def unisolated_done() -> bool:
@@ -213,7 +261,8 @@ def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
             snap_sim = observer.sim_time
             if detected is None:
                 for sim, wall, faults in list(observer.faults):
-                    if faults.kind(thruster) != 'healthy' and sim >= fault_time - 1e-6:
+                    if any(faults.kind(i) != 'healthy' for i in thrusters) and \
+                            sim >= fault_time - 1e-6:
                         detected = faults
                         record['fault_detected_s'] = sim
                         record['fault_detected_wall'] = wall
@@ -228,19 +277,31 @@ def run(args: argparse.Namespace, output: Path, vehicle) -> dict:
                                         detected, names, distance, horizon,
                                         not_isolated=not_isolated and detected is None)
             progress.update(line, phase)
+            if is_infeasible(status) and 'infeasible_s' not in record:
+                depth = observer.odometry[-1][3] if observer.odometry else START[2]
+                watch = fallback_watch_s(record['recovery_parameters'], depth)
+                fallback_end = snap_sim + watch
+                record.update(infeasible_s=snap_sim, fallback_end_s=fallback_end,
+                              infeasible_reason=status.get('reason'))
+                progress.end()
+                print(f'recovery_demo: {status.get("reason")}; watching the fallback for up '
+                      f'to {watch:.0f} s sim', flush=True)
             if terminal():
-                if status.get('state') == 'failed':
+                if is_infeasible(status):
+                    record['fallback_end_s'] = min(fallback_end, observer.sim_time)
+                elif status.get('state') == 'failed':
                     record['failure'] = f'recovery_node failed: {status.get("reason")}'
                 break
             if detected is None and not not_isolated and \
                     snap_sim > fault_time + DETECT_TIMEOUT_S:
                 not_isolated = True
                 progress.end()
-                print(f'recovery_demo: the fault monitor has not isolated {names[thruster]} '
-                      f'within {DETECT_TIMEOUT_S:g} s sim of the fault (a thruster the nominal '
+                print(f'recovery_demo: the fault monitor has isolated none of '
+                      f'{", ".join(names[i] for i in thrusters)} within {DETECT_TIMEOUT_S:g} s '
+                      'sim of the first fault (a thruster the nominal '
                       'controller hardly commands gives it no evidence: its guard); the nominal '
                       f'controller flies on to sim {unisolated_end:.2f} s, one horizon after '
-                      'the fault, and the fault is reported not isolated', flush=True)
+                      'the last fault, and the faults are reported not isolated', flush=True)
             if unisolated_done():
                 record['unisolated_end_s'] = unisolated_end
                 break

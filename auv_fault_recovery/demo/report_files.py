@@ -23,6 +23,7 @@ figures.py's. The report folder's logs/ (the node logs) is written by processes.
 """
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -48,7 +49,9 @@ def write_csv(path: Path, rows: Sequence[dict], keys: Sequence[str] | None = Non
 
 
 def to_jsonable(value: Any) -> Any:
-    """Return value with numpy types, tuples and non-finite floats made JSON-friendly."""
+    """Return value with numpy types, tuples, dataclasses, non-finite floats JSON-friendly."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return to_jsonable(dataclasses.asdict(value))   # e.g. the options' InjectedFaults
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -66,7 +69,7 @@ def to_jsonable(value: Any) -> Any:
 
 
 def _event_times(record: dict, result: dict) -> dict:
-    events = {'fault_injected': record.get('fault_injected_s'),
+    events = {'fault_injected': record.get('fault_injected_s'),     # the first of the set
               'fault_detected': record.get('fault_detected_s'),
               'plan_start': result.get('plan_start_s'),
               'end': result.get('plan_end_s', result.get('mission_end_s'))}
@@ -114,6 +117,7 @@ def write_report(output: Path, record: dict, result: dict, options: dict,
                      'mission_start_s': record.get('mission_start_s'),
                      'fault_injected_s': record.get('fault_injected_s'),
                      'fault_request': record.get('fault_request'),
+                     'injected_faults': record.get('injected_faults'),
                      'ros_domain_id': record.get('ros_domain_id'),
                      'node_arguments': record.get('node_arguments')},
         'recovery_parameters': recovery, 'mock_parameters': mock,

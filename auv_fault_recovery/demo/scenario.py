@@ -19,6 +19,13 @@ Default scenario (the paper's): the vehicle starts at (0, 0, 5) m NED heading no
 (5, 0) m at the same depth. The goal is sent once the clock runs steadily (mission time 0); the
 nominal controller cruises at 0.5 m/s, and at mission time 4.5 s (sim), about 3.0 m short of the
 goal, surge_port (thruster 0) goes dead.
+
+Several faults (#30): each --add-fault THRUSTER:KIND[:VALUE][@SECONDS] is one more, from SECONDS
+of mission time (default --fault-time). With --add-fault the single fault of --thruster,
+--fault and --fault-value is injected only when one of them is given (then it is one more
+fault, at --fault-time); without, it is the fault, as before. A thruster fails once: naming it
+twice is a usage error. args.faults is the list (fault_injection.InjectedFault, start_s in
+mission time).
 """
 
 import argparse
@@ -27,11 +34,42 @@ import os
 from pathlib import Path
 import time
 
+from auv_fault_recovery import fault_injection
+
 START = (0.0, 0.0, 5.0)                 # m, world NED: the origin at 5 m depth, heading north
 DEFAULT_GOAL = (5.0, 0.0)               # m north, east: 3.0 m left at the default fault time
 DEFAULT_FAULT_TIME_S = 4.5              # mission (sim) time of the fault
 DEFAULT_RTF = 4.0                       # sim s per wall s: reliable on 2 busy cores
-FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
+FAULT_TYPES = fault_injection.KINDS
+# The exit codes (the epilog and doc/demo.md say them too).
+EXIT_REACHED = 0                        # the vehicle ended within the tolerance of the goal
+EXIT_MISSED = 1                         # it did not, or the run failed
+EXIT_USAGE = 2                          # a usage error (argparse's own code)
+EXIT_INFEASIBLE = 3                     # the fault set left it unsteerable: the fallback flew
+EPILOG = f"""\
+Several faults: --add-fault surge_port:dead --add-fault sway:partial:0.5@9 (THRUSTER by name or
+index; VALUE for partial, the efficiency in [0, 1], and stuck, the command; SECONDS after the
+goal is sent, default --fault-time). With --add-fault, --thruster/--fault/--fault-value add their
+fault only when given. make demo ARGS='--goal 4 1 --alpha 0.25' passes options through make.
+
+exit codes (the RESULT line, always the last printed, says which):
+  {EXIT_REACHED}  the vehicle reached the goal
+  {EXIT_MISSED}  it did not, or the run failed
+  {EXIT_USAGE}  a usage error
+  {EXIT_INFEASIBLE}  the fault set left it unsteerable: the recovery node flew its fallback
+     (infeasible_action, default surface); RESULT says infeasible=true fallback=<action>"""
+
+
+class _SingleFault(argparse.Action):
+    """Store the option's value and note that the single fault was asked for."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, values)
+        namespace.single_fault_given = True
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """The defaults after each option, the epilog as written (its lines and its list)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,16 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
         prog='recovery_demo',
         description='Closed-loop thruster-fault recovery demo on loopback ROS 2: nominal drive '
                     'toward the goal, a thruster fault, detection, planning, recovery, report.',
-        epilog="make demo ARGS='--goal 4 1 --alpha 0.25' passes options through make.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument('--thruster', default='0',
+        epilog=EPILOG, formatter_class=_Formatter)
+    parser.set_defaults(single_fault_given=False)
+    parser.add_argument('--thruster', default='0', action=_SingleFault,
                         help='failing thruster: index or name (0 surge_port, 1 surge_starboard, '
                              '2 heave_bow, 3 heave_stern, 4 sway)')
-    parser.add_argument('--fault', default='dead', choices=FAULT_TYPES, help='fault type')
-    parser.add_argument('--fault-value', type=float, default=0.0,
+    parser.add_argument('--fault', default='dead', choices=FAULT_TYPES, action=_SingleFault,
+                        help='fault type')
+    parser.add_argument('--fault-value', type=float, default=0.0, action=_SingleFault,
                         help='partial: remaining efficiency in [0, 1]; stuck: the command')
     parser.add_argument('--fault-time', type=float, default=DEFAULT_FAULT_TIME_S,
-                        help='sim seconds after the goal is sent at which the thruster fails')
+                        help='sim seconds after the goal is sent at which the thruster fails '
+                             '(and each --add-fault without @SECONDS)')
+    parser.add_argument('--add-fault', action='append', default=[],
+                        metavar='THRUSTER:KIND[:VALUE][@SECONDS]',
+                        help='one more fault (repeatable), e.g. sway:partial:0.5@9; see below')
     parser.add_argument('--goal', type=float, nargs=2, default=list(DEFAULT_GOAL),
                         metavar=('X', 'Y'),
                         help='goal north, east in m (world NED; start at the origin, depth '
@@ -91,8 +134,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def parse_args(argv: list[str] | None, thruster_names: tuple) -> argparse.Namespace:
-    """Parse and check the options; the thruster becomes an index (args.thruster_index)."""
+def parse_args(argv: list[str] | None, thruster_names: tuple,
+               command_limits: tuple | None = None) -> argparse.Namespace:
+    """
+    Parse and check the options; the thruster becomes an index (args.thruster_index).
+
+    args.faults: the faults to inject (module docstring). command_limits: the thrusters'
+    (minimum, maximum) commands, to check a stuck command (None: [-1, 1]).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.thruster in thruster_names:
@@ -108,6 +157,7 @@ def parse_args(argv: list[str] | None, thruster_names: tuple) -> argparse.Namesp
         parser.error('--fault partial needs --fault-value in [0, 1]')
     if not (args.fault_time > 0.0 and math.isfinite(args.fault_time)):
         parser.error('--fault-time must be > 0')
+    args.faults = _faults(parser, args, thruster_names, command_limits)
     if not all(math.isfinite(v) for v in args.goal):
         parser.error('--goal must be finite')
     if args.alpha is not None and not 0.0 <= args.alpha <= 1.0:
@@ -129,6 +179,27 @@ def parse_args(argv: list[str] | None, thruster_names: tuple) -> argparse.Namesp
             if '=' not in item or not item.split('=', 1)[0]:
                 parser.error(f'--{option.replace("_", "-")} takes NAME=VALUE, got {item!r}')
     return args
+
+
+def _faults(parser: argparse.ArgumentParser, args: argparse.Namespace, names: tuple,
+            command_limits: tuple | None) -> list:
+    """Return the faults the options ask for; a usage error (parser.error) says what is wrong."""
+    single = fault_injection.InjectedFault(args.thruster_index, args.fault,
+                                           float(args.fault_value), float(args.fault_time))
+    faults = [single] if args.single_fault_given or not args.add_fault else []
+    try:
+        if faults:
+            fault_injection.check_fault(single, names, command_limits, '--fault-value')
+    except ValueError as error:
+        parser.error(str(error))
+    try:
+        for spec in args.add_fault:
+            faults.append(fault_injection.parse_spec(spec, names, args.fault_time,
+                                                     command_limits))
+        fault_injection.check_distinct(faults, names)
+    except ValueError as error:
+        parser.error(f'--add-fault: {error}')
+    return faults
 
 
 def _float(value: float) -> str:

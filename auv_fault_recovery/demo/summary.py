@@ -17,9 +17,13 @@ The demo's printed output: the tables, the summary of the run, the comparison an
 
 The last line the demo prints is always
   RESULT reached=<true|false> final_error_m=<m> detect_s=<s> plan_s=<s> selected=<rank>
-  isolated=<true|false>
-(one line); isolated=false when the fault monitor never isolated the fault and the nominal
-controller flew the mission (detect_s, plan_s and selected are then nan, nan, none).
+  isolated=<true|false> faults=<spec,...> infeasible=<true|false> fallback=<action|none>
+(one line). detect_s: from the first fault to the first report naming one. isolated=false
+when the fault monitor did not isolate every fault (none isolated: the nominal controller flew
+the mission; detect_s, plan_s and selected are then nan, nan, none). faults: every injected
+fault as --add-fault writes it (THRUSTER:KIND[:VALUE]@SECONDS, mission time), comma-separated.
+infeasible=true: the fault set left the vehicle unsteerable and the recovery node flew its
+fallback, named by fallback= (infeasible_action: surface, hold_depth or stop).
 """
 
 import argparse
@@ -27,8 +31,8 @@ import math
 from typing import Any, Sequence
 
 from auv_fault_recovery.core.model import describe_faults
-from auv_fault_recovery.demo.analysis import FINAL_WINDOW_S, REACH_TOLERANCE_M, \
-    recovery_plan
+from auv_fault_recovery.demo.analysis import FINAL_WINDOW_S, planned_current, \
+    REACH_TOLERANCE_M, recovery_plan, wrongly_named
 from auv_fault_recovery.demo.scenario import START
 
 
@@ -153,15 +157,40 @@ def _num(value: Any, spec: str) -> str:
     return 'nan'
 
 
+def _flag(value: Any) -> str:
+    return 'true' if value else 'false'
+
+
 def result_line(result: dict) -> str:
     """Return the RESULT line (always the last line the demo prints)."""
     selected = result.get('selected')
-    return (f'RESULT reached={"true" if result.get("reached") else "false"} '
+    return (f'RESULT reached={_flag(result.get("reached"))} '
             f'final_error_m={_num(result.get("final_error_m"), ".3f")} '
             f'detect_s={_num(result.get("detect_s"), ".3f")} '
             f'plan_s={_num(result.get("plan_s"), ".3f")} '
             f'selected={selected if selected is not None else "none"} '
-            f'isolated={"true" if result.get("isolated") else "false"}')
+            f'isolated={_flag(result.get("isolated"))} '
+            f'faults={",".join(result.get("faults") or ()) or "none"} '
+            f'infeasible={_flag(result.get("infeasible"))} '
+            f'fallback={result.get("fallback") or "none"}')
+
+
+def fault_lines(record: dict, result: dict, names: tuple) -> list:
+    """Return the summary's lines on the faults: each one's isolation, and any wrong name."""
+    lines = []
+    start = record.get('mission_start_s', math.nan)
+    for row, spec in zip(result.get('isolations', []), result.get('faults', [])):
+        if row['isolated_s'] is None:
+            told = 'NOT ISOLATED'
+        else:
+            told = (f'isolated {_num(row["isolated_s"] - row["injected_s"], ".3f")} s (sim) '
+                    f'after it started, first reported {row["reported"]}')
+        lines.append(f'  {spec} (sim {_num(row["injected_s"], ".2f")} s, mission '
+                     f'{_num(row["injected_s"] - start, ".2f")} s): {told}')
+    wrong = wrongly_named(record, names)
+    if wrong:
+        lines.append(f'  named although no fault was injected on it: {", ".join(wrong)}')
+    return lines
 
 
 def print_summary(record: dict, result: dict, args: argparse.Namespace, names: tuple,
@@ -170,26 +199,37 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
     print('\n== Summary')
     if record.get('failure'):
         print(f'failure: {record["failure"]}')
-    thruster = names[args.thruster_index]
-    fault = args.fault + (f' {args.fault_value:g}' if args.fault in ('partial', 'stuck') else '')
+    faults = result.get('faults') or []
+    first = _num(record.get('fault_injected_s'), '.2f')
+    told = f'fault {faults[0]} (THRUSTER:KIND[:VALUE]@mission s) at sim {first} s' \
+        if len(faults) == 1 else f'{len(faults)} faults {", ".join(faults)} ' \
+        f'(THRUSTER:KIND[:VALUE]@mission s), the first at sim {first} s'
     print(f'scenario: start ({START[0]:g}, {START[1]:g}, {START[2]:g}) m NED heading north, '
-          f'goal ({record["goal"][0]:g}, {record["goal"][1]:g}) m; {thruster} {fault} at '
-          f'mission {args.fault_time:g} s (sim {_num(record.get("fault_injected_s"), ".2f")} s)'
-          f', {_num(result.get("distance_at_fault_m"), ".2f")} m from the goal; real-time '
+          f'goal ({record["goal"][0]:g}, {record["goal"][1]:g}) m; {told}, '
+          f'{_num(result.get("distance_at_fault_m"), ".2f")} m from the goal; real-time '
           f'factor {args.rtf:g} (measured {_num(record.get("clock_rate"), ".2f")})')
     reports = [(sim, f) for sim, _, f in record.get('faults', [])
                if sim >= record.get('fault_injected_s', math.inf) - 1e-6]
-    if result.get('isolated'):
-        print(f'fault detection: {_num(result["detect_s"], ".3f")} s (sim) from the injection '
-              f'to {record.get("detected_faults", "no report")} on thruster_faults' +
+    if result.get('detected', result.get('isolated')):
+        print(f'fault detection: {_num(result["detect_s"], ".3f")} s (sim) from the first '
+              f'fault to {record.get("detected_faults", "no report")} on thruster_faults' +
               ('; reports: ' + '; '.join(f'{sim:.2f} s {describe_faults(f, names)}'
                                          for sim, f in reports) if len(reports) > 1 else ''))
     else:
-        print(f'fault detection: NOT ISOLATED: the fault monitor never reported {thruster} on '
-              'thruster_faults (a thruster the nominal controller hardly commands gives it no '
-              'evidence); no recovery was planned and the nominal controller flew the mission '
-              f'to its end (sim {_num(result.get("mission_end_s"), ".2f")} s, one horizon '
-              'after the fault)')
+        print('fault detection: NOT ISOLATED: the fault monitor never reported the faulty '
+              'thrusters on thruster_faults (a thruster the nominal controller hardly commands '
+              'gives it no evidence); no recovery was planned and the nominal controller flew '
+              f'the mission to its end (sim {_num(result.get("mission_end_s"), ".2f")} s, one '
+              'horizon after the last fault)')
+    for line in fault_lines(record, result, names):
+        print(line)
+    if result.get('infeasible'):
+        print(f'recovery: INFEASIBLE at sim {_num(result.get("infeasible_s"), ".2f")} s: '
+              f'{result.get("infeasible_reason")}')
+        print(f'fallback flown: {result.get("fallback")} (the recovery node\'s '
+              f'infeasible_action), watched to sim {_num(result.get("mission_end_s"), ".2f")} '
+              f's: depth {_num(result.get("depth_at_infeasible_m"), ".2f")} m -> '
+              f'{_num(result.get("final_depth_m"), ".2f")} m')
     chosen = recovery_plan(record)
     if chosen is not None:
         plan = chosen[2]
@@ -229,13 +269,17 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
     if result.get('stopped_episodes'):
         print(f'note: the mock vehicle stopped {result["stopped_episodes"]} time(s) on stale '
               'setpoints (setpoint_timeout_s)')
-    flown = 'recovery' if result.get('isolated') else 'mission (fault not isolated)'
+    flown = 'fallback' if result.get('infeasible') else 'recovery' if \
+        result.get('detected', result.get('isolated')) else 'mission (fault not isolated)'
+    outcome = 'reached' if result['reached'] else 'NOT reached' + (
+        ': the fault set is infeasible, the fallback gave up the goal'
+        if result.get('infeasible') else '')
     print(f'final distance to the goal: {_num(result["final_error_m"], ".3f")} m (mean '
           f'odometry over the last {FINAL_WINDOW_S:g} s of the {flown}; tolerance '
-          f'{REACH_TOLERANCE_M:g} m): {"reached" if result["reached"] else "NOT reached"}')
+          f'{REACH_TOLERANCE_M:g} m): {outcome}')
 
 
-def print_comparison(analysis) -> None:
+def print_comparison(analysis, record: dict | None = None) -> None:
     """Print the comparison table (a)-(e) of a comparison.Analysis, and what it leaves out."""
     if analysis is None or analysis.rows is None:
         return
@@ -250,3 +294,9 @@ def print_comparison(analysis) -> None:
     if math.isfinite(analysis.deviation):
         print(f'(the candidate table recomputed from the plan differs from the one the '
               f'node published by at most {analysis.deviation:.1e})')
+    current = planned_current(record) if record is not None else None
+    if analysis.deviation > 1e-6 and current is not None and any(current[:2]):
+        # A plan computed after the current estimate became trusted (a later fault set).
+        print(f'(the node planned in its current estimate ({current[0]:.3f}, {current[1]:.3f}) '
+              'm/s N/E, which recovery/plan does not carry: the recomputation takes still '
+              'water)')
