@@ -11,6 +11,14 @@ faults:
   - {type: partial, value: 0.5}        # half thrust left
   - {type: stuck, value: 0.3}          # rotor stuck at 30 % forward
   - {type: inverted}
+  # Issue #30's double faults (config/campaign_double_faults.yaml says what each is): classes of
+  # their own ('double ...', 'later ...'); a further fault on the thruster that fails first is
+  # skipped, and the sets that leave the plane unsteerable are counted apart.
+  - {type: dead, also: [{thruster: sway, type: partial, value: 0.5}]}
+  - {type: dead, also: [{thruster: heave_bow, type: dead}]}
+  - {type: partial, value: 0.5,
+     also: [{thruster: surge_starboard, type: partial, value: 0.5, delay_s: 20.0}]}
+  - {type: dead, also: [{thruster: sway, type: dead, delay_s: 20.0}]}
 thrusters: [surge_port, surge_starboard, sway]
 starts: [cruising, rest]               # cruising: nominal control toward the goal first
 goals:                                 # m NED from the start (0, 0, 5) heading north

@@ -62,7 +62,11 @@ def specs_of(data: dict) -> list:
 
 def test_default_campaign_is_the_issue_matrix() -> None:
     config = load_campaign_config(bundled_config_path(), NAMES)
-    assert [f.label for f in config.faults] == ['dead', 'partial 0.5', 'stuck 0.3', 'inverted']
+    assert [f.label for f in config.faults[:4]] == ['dead', 'partial 0.5', 'stuck 0.3',
+                                                    'inverted']
+    # Then issue #30's double faults, each skipped on the thruster its further fault names.
+    assert [f.family for f in config.faults[4:]] == ['double dead+partial', 'double dead+dead',
+                                                     'later partial+partial', 'later dead+dead']
     assert config.thrusters == (0, 1, 4)
     assert set(config.starts) == {'cruising', 'rest'}
     assert config.goals == ((3.0, 0.0), (0.0, 3.0), (-2.0, 4.0))
@@ -70,7 +74,8 @@ def test_default_campaign_is_the_issue_matrix() -> None:
     assert (mismatch.damping_scale, mismatch.thrust_scale) == (0.8, 0.8)
     assert mismatch.current_ned == (0.0, 0.05, 0.0)
     specs = expand(config, METHODS, NAMES)
-    assert len(specs) == 4 * 3 * 2 * 3 * 2 * len(config.seeds) * len(METHODS)
+    combinations = 4 * 3 + 2 + 3 + 2 + 2       # single faults x thrusters; double faults
+    assert len(specs) == combinations * 2 * 3 * 2 * len(config.seeds) * len(METHODS)
     assert len({s.scenario_id for s in specs}) == len(specs)
 
 
