@@ -63,6 +63,19 @@ depth_hold:
   kp: 3.0                             # 1/m
   kd: 3.0                             # s/m
 
+# The same vertical thrusters level the vehicle (core/sim/vertical_hold.py): 1 cm between its
+# centres of gravity and buoyancy [vB] is too little to keep it level against the horizontal
+# thrusters' moments (without this hold the planner's plans rolled 179 deg, issue #29). PD
+# gains in units of the vertical group's roll / pitch authority per rad and per rad/s: ours,
+# not published, and not tuned yet: of (kp, kd) = (2, 0.5), (4, 1), (2, 1) on two one-dead plans
+# (doc/results.md, 21 December 2026) these tilted least (7.5 deg roll, 15.9 deg pitch at most).
+# ArduSub's stabilize mode does the same job with its own attitude loop.
+attitude_hold:
+  kp_roll: 2.0                        # 1/rad
+  kd_roll: 0.5                        # s/rad
+  kp_pitch: 2.0                       # 1/rad
+  kd_pitch: 0.5                       # s/rad
+
 # Thrust is max_thrust * |s| s for a normalised rotor speed s in [-1, 1]. [BR] T200 at 16 V:
 # about 51.5 N (5.25 kgf) forward and 40.2 N (4.1 kgf) reverse. The schema has one symmetric
 # limit: we take the smaller, 40.2 N, for both directions (asymmetric limits are issue #29,

@@ -78,7 +78,7 @@ class TaskInputs(NamedTuple):
 class ModelConstants(NamedTuple):
     """The onboard model's constants (_open_loop_kernel.model_constants, the same values)."""
 
-    depth_sign: np.ndarray
+    vertical_gain: np.ndarray   # (n, 3): vertical_hold.vertical_gains
     command_lo: np.ndarray
     command_hi: np.ndarray
     stuck: np.ndarray
@@ -94,6 +94,8 @@ class ModelConstants(NamedTuple):
     moment_arm: np.ndarray
     kp: float
     kd: float
+    attitude_gain: np.ndarray   # (kp_roll, kd_roll, kp_pitch, kd_pitch)
+    attitude: bool
 
 
 class HorizonInputs(NamedTuple):

@@ -37,6 +37,7 @@ from auv_fault_recovery.core.sim._kernel_passes import cost_pass, FASTMATH, fina
 from auv_fault_recovery.core.sim._kernel_passes import ned_velocity
 from auv_fault_recovery.core.sim._kernel_passes import noise_pass, PASSES_DIGEST, record_state
 from auv_fault_recovery.core.sim._kernel_passes import rigid_body_pass, thruster_pass
+from auv_fault_recovery.core.sim._kernel_passes import vertical_hold_pass
 from auv_fault_recovery.core.sim._open_loop_kernel import model_constants, perturbation_rows
 import numba
 import numpy as np
@@ -323,14 +324,15 @@ def _build_feedback(passes_digest: int):
         kind, z_ref, plan_dt = task.kind, task.z_ref, task.plan_dt
         goal_x, goal_y, hold_x, hold_y = task.goal_x, task.goal_y, task.hold_x, task.hold_y
         reference, feedforward = task.reference, task.feedforward
-        depth_sign, command_lo, command_hi = model.depth_sign, model.command_lo, \
+        vertical_gain, command_lo, command_hi = model.vertical_gain, model.command_lo, \
             model.command_hi
         stuck, stuck_value, thrust_gain, lag = model.stuck, model.stuck_value, \
             model.thrust_gain, model.lag
         allocation_t, m_rb, added_mass = model.allocation_t, model.m_rb, model.added_mass
         lin, quad, net_weight, moment_arm = model.lin, model.quad, model.net_weight, \
             model.moment_arm
-        kp, kd = model.kp, model.kd
+        kp, kd, attitude_gain, attitude = model.kp, model.kd, model.attitude_gain, \
+            model.attitude
         dt, n_steps, target, target_velocity = horizon.dt, horizon.n_steps, horizon.target, \
             horizon.target_velocity
         velocity_weight, tolerance = horizon.velocity_weight, horizon.tolerance
@@ -436,9 +438,8 @@ def _build_feedback(passes_digest: int):
                           dem_n, first, second, scale, commands)
             for i in range(vertical.shape[0]):
                 j = vertical[i]
-                sign = depth_sign[j]
-                for s in range(n_runs):
-                    commands[j, s] = sign * (-kp * (pz[s] - z_ref) - kd * w[s])
+                vertical_hold_pass(j, vertical_gain, kp, kd, attitude_gain, attitude, z_ref, pz,
+                                   w, qw, qx, qy, qz, p, q, commands)
             for i in range(6):
                 for s in range(n_runs):
                     tau[i, s] = 0.0

@@ -24,7 +24,7 @@ from auv_fault_recovery.core._lazy import lazy_face
 
 __getattr__, __dir__, __all__ = lazy_face(__name__, {
     'dynamics': ('dynamics',),
-    'vehicle': ('VehicleConfig', 'ThrusterSpec', 'DepthHold', 'THRUSTER_GROUPS',
+    'vehicle': ('VehicleConfig', 'ThrusterSpec', 'DepthHold', 'AttitudeHold', 'THRUSTER_GROUPS',
                 'vehicle_config_from_dict', 'load_vehicle_config', 'default_vehicle_config_path',
                 'load_default_vehicle'),
     'faults': ('FAULT_KINDS', 'FaultState', 'describe_faults'),

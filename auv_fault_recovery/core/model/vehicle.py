@@ -108,6 +108,37 @@ class DepthHold:
 
 
 @dataclass(frozen=True)
+class AttitudeHold:
+    """
+    PD gains of the roll and pitch hold the vertical thrusters fly beside the depth hold.
+
+    In units of the vertical group's roll (pitch) authority per radian (per rad/s): 1/rad and
+    s/rad. All zero (the default): no attitude hold, for a vehicle whose metacentric height keeps
+    it level (the Girona 500: 5 cm between its centres of gravity and buoyancy).
+    """
+
+    kp_roll: float = 0.0
+    kd_roll: float = 0.0
+    kp_pitch: float = 0.0
+    kd_pitch: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Validate the gains."""
+        for name in ('kp_roll', 'kd_roll', 'kp_pitch', 'kd_pitch'):
+            _number(getattr(self, name), f'attitude_hold.{name}', minimum=0.0)
+
+    @property
+    def active(self) -> bool:
+        """Return whether any gain is set (the vertical group then levels the vehicle)."""
+        return any((self.kp_roll, self.kd_roll, self.kp_pitch, self.kd_pitch))
+
+    @property
+    def gains(self) -> tuple:
+        """Return (kp_roll, kd_roll, kp_pitch, kd_pitch)."""
+        return (self.kp_roll, self.kd_roll, self.kp_pitch, self.kd_pitch)
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """Rigid-body and hydrodynamic parameters (Fossen's notation) and the thruster layout."""
 
@@ -124,6 +155,7 @@ class VehicleConfig:
     thrusters: tuple                 # of ThrusterSpec
     depth_hold: DepthHold = field(default_factory=DepthHold)
     gravity: float = 9.81            # m/s^2
+    attitude_hold: AttitudeHold = field(default_factory=AttitudeHold)
 
     def __post_init__(self) -> None:
         """Validate the fields; raise ValueError naming the first bad one."""
@@ -259,7 +291,8 @@ def vehicle_config_from_dict(data: Mapping[str, Any]) -> VehicleConfig:
     required = ('name', 'mass', 'buoyancy', 'center_of_gravity', 'center_of_buoyancy', 'inertia',
                 'added_mass', 'linear_damping', 'quadratic_damping', 'thruster_time_constant',
                 'thrusters')
-    _reject_unknown(data, set(required) | {'depth_hold', 'gravity'}, 'vehicle config')
+    _reject_unknown(data, set(required) | {'depth_hold', 'gravity', 'attitude_hold'},
+                    'vehicle config')
     for key in required:
         if key not in data:
             raise ValueError(f'{key}: missing')
@@ -271,6 +304,10 @@ def vehicle_config_from_dict(data: Mapping[str, Any]) -> VehicleConfig:
     if not isinstance(depth, Mapping):
         raise ValueError(f'depth_hold: expected a mapping, got {depth!r}')
     _reject_unknown(depth, {'kp', 'kd'}, 'depth_hold')
+    attitude = data.get('attitude_hold', {}) or {}
+    if not isinstance(attitude, Mapping):
+        raise ValueError(f'attitude_hold: expected a mapping, got {attitude!r}')
+    _reject_unknown(attitude, set(AttitudeHold.__dataclass_fields__), 'attitude_hold')
     return VehicleConfig(
         name=str(data['name']),
         mass=_number(data['mass'], 'mass', strictly_positive=True),
@@ -286,7 +323,10 @@ def vehicle_config_from_dict(data: Mapping[str, Any]) -> VehicleConfig:
         thrusters=thrusters,
         depth_hold=DepthHold(kp=_number(depth.get('kp', 1.0), 'depth_hold.kp', minimum=0.0),
                              kd=_number(depth.get('kd', 2.0), 'depth_hold.kd', minimum=0.0)),
-        gravity=_number(data.get('gravity', 9.81), 'gravity', strictly_positive=True))
+        gravity=_number(data.get('gravity', 9.81), 'gravity', strictly_positive=True),
+        attitude_hold=AttitudeHold(**{
+            name: _number(value, f'attitude_hold.{name}', minimum=0.0)
+            for name, value in attitude.items()}))
 
 
 def load_vehicle_config(path: str | Path) -> VehicleConfig:

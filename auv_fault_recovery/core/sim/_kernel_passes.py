@@ -319,6 +319,38 @@ def rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm, add
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
+def vertical_hold_pass(j, gain, kp, kd, attitude_gain, attitude, z_ref, pz, w, qw, qx, qy, qz, p,
+                       q, commands):
+    """
+    Set vertical thruster j's command of every candidate: vertical_hold.py's law.
+
+    gain: G's row j (depth, roll, pitch); without an attitude hold the depth term alone, as
+    every release before issue #29 computed it; with one, roll and pitch from the quaternion as
+    dynamics.quaternion_to_euler has them, and attitude_gain = (kp_roll, kd_roll, kp_pitch,
+    kd_pitch).
+    """
+    g_z = gain[j, 0]
+    if not attitude:
+        for s in range(pz.shape[0]):
+            commands[j, s] = g_z * (-kp * (pz[s] - z_ref) - kd * w[s])
+        return
+    g_roll = gain[j, 1]
+    g_pitch = gain[j, 2]
+    kp_roll = attitude_gain[0]
+    kd_roll = attitude_gain[1]
+    kp_pitch = attitude_gain[2]
+    kd_pitch = attitude_gain[3]
+    for s in range(pz.shape[0]):
+        roll = math.atan2(2.0 * (qw[s] * qx[s] + qy[s] * qz[s]),
+                          1.0 - 2.0 * (qx[s] * qx[s] + qy[s] * qy[s]))
+        sine = min(max(2.0 * (qw[s] * qy[s] - qz[s] * qx[s]), -1.0), 1.0)
+        pitch = math.asin(sine)
+        commands[j, s] = (g_z * (-kp * (pz[s] - z_ref) - kd * w[s]) +
+                          g_roll * (-kp_roll * roll - kd_roll * p[s]) +
+                          g_pitch * (-kp_pitch * pitch - kd_pitch * q[s]))
+
+
+@numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
 def cost_pass(px, py, tx, ty, dt, tolerance, t_k, cost, time_hit):
     """
     Add step k's term of eq. (2) and note the first time within tolerance of the target.

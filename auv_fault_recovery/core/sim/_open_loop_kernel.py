@@ -24,7 +24,6 @@ hold the two to 1e-9); read that one first.
 """
 
 from collections import OrderedDict
-import math
 import threading
 from typing import Any, Callable, Hashable
 
@@ -32,8 +31,10 @@ from auv_fault_recovery.core.model import dynamics, ModelPerturbation
 from auv_fault_recovery.core.sim._kernel_passes import cost_pass, FASTMATH, final_velocity_cost
 from auv_fault_recovery.core.sim._kernel_passes import noise_pass, PASSES_DIGEST, record_state
 from auv_fault_recovery.core.sim._kernel_passes import rigid_body_pass, thruster_pass
+from auv_fault_recovery.core.sim._kernel_passes import vertical_hold_pass
 from auv_fault_recovery.core.sim.rollout_setup import ROLE_DEPTH_HOLD, ROLE_DRIVEN
 from auv_fault_recovery.core.sim.rollout_setup import RolloutResult, RolloutSetup
+from auv_fault_recovery.core.sim.vertical_hold import vertical_gains
 import numba
 import numpy as np
 
@@ -43,9 +44,10 @@ def _build_rollout(passes_digest: int):
     # _kernel_passes.py (see its docstring).
 
     @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
-    def rollout_kernel(start, thetas_t, features, roles, param_offset, depth_sign, command_lo,
+    def rollout_kernel(start, thetas_t, features, roles, param_offset, vertical_gain, command_lo,
                        command_hi, stuck, stuck_value, thrust_gain, lag, allocation_t, m_rb,
-                       added_mass, lin, quad, net_weight, moment_arm, kp, kd, dt, target,
+                       added_mass, lin, quad, net_weight, moment_arm, kp, kd, attitude_gain,
+                       attitude, dt, target,
                        target_velocity, velocity_weight, tolerance, noise, has_noise,
                        thrust_scale, added_mass_scale, damping_scale, current_ned, record,
                        recorded_states, recorded_commands, out_cost, out_time, out_final):
@@ -106,9 +108,8 @@ def _build_rollout(passes_digest: int):
                     for s in range(n_candidates):
                         commands[j, s] = min(max(commands[j, s], lo), hi)
                 elif roles[j] == ROLE_DEPTH_HOLD:
-                    sign = depth_sign[j]
-                    for s in range(n_candidates):
-                        commands[j, s] = sign * (-kp * (pz[s] - z_ref) - kd * w[s])
+                    vertical_hold_pass(j, vertical_gain, kp, kd, attitude_gain, attitude, z_ref,
+                                       pz, w, qw, qx, qy, qz, p, q, commands)
                 else:
                     for s in range(n_candidates):
                         commands[j, s] = 0.0
@@ -148,7 +149,9 @@ def vehicle_constants(vehicle, faults) -> dict:
     """
     Return the passes' arguments that depend on the vehicle and its faults only, by name.
 
-    command_lo, command_hi (n,), stuck (n,) bool, stuck_value (n,), thrust_gain (n,) (fault
+    vertical_gain (n, 3), kp, kd, attitude_gain (4,), attitude (bool): the vertical group's
+    hold (vertical_hold.py); command_lo, command_hi (n,), stuck (n,) bool, stuck_value (n,),
+    thrust_gain (n,) (fault
     gain times max thrust, N), allocation_t (n, 6) = B^T (row j is thruster_pass's
     allocation_column), m_rb (36-tuple), added_mass, lin, quad (6-tuples), net_weight (float),
     moment_arm (3-tuple): the arguments of _kernel_passes.thruster_pass and rigid_body_pass
@@ -161,6 +164,12 @@ def vehicle_constants(vehicle, faults) -> dict:
     r_g = np.array(vehicle.center_of_gravity)
     r_b = np.array(vehicle.center_of_buoyancy)
     return {
+        # The vertical group's hold (vertical_hold.py): G, the depth and attitude gains.
+        'vertical_gain': np.array(vertical_gains(vehicle, faults)),
+        'kp': float(vehicle.depth_hold.kp),
+        'kd': float(vehicle.depth_hold.kd),
+        'attitude_gain': np.array(vehicle.attitude_hold.gains, dtype=float),
+        'attitude': bool(vehicle.attitude_hold.active),
         'command_lo': np.array(vehicle.command_min),
         'command_hi': np.array(vehicle.command_max),
         'stuck': faults.stuck_mask(),
@@ -192,13 +201,7 @@ def _model_constants(setup: RolloutSetup) -> dict:
         'features': np.ascontiguousarray(setup.features()),
         'roles': np.array(setup.roles, dtype=np.int64),
         'param_offset': offsets,
-        # Inverted thrusters fly the depth hold reversed, as in rollout.depth_hold_command.
-        'depth_sign': np.array([
-            math.copysign(1.0, t.direction[2]) * (-1.0 if inverted else 1.0)
-            for t, inverted in zip(vehicle.thrusters, faults.inverted)]),
         'lag': dynamics.rotor_lag_gain(setup.dt, vehicle.thruster_time_constant),
-        'kp': float(vehicle.depth_hold.kp),
-        'kd': float(vehicle.depth_hold.kd),
     }
 
 
@@ -247,9 +250,8 @@ def model_constants(setup: RolloutSetup) -> dict:
     Return the kernel arguments that depend on the setup only, by the kernels' names.
 
     vehicle_constants(setup.vehicle, setup.faults), and: features (K, F), roles (n,) int64,
-    param_offset (n,) int64 (-1 where not driven), depth_sign (n,), lag (float, the rotor lag
-    of setup.dt), kp, kd (floats, the depth hold). Built once per setup (SetupCache): callers
-    must not write to them.
+    param_offset (n,) int64 (-1 where not driven), lag (float, the rotor lag of setup.dt).
+    Built once per setup (SetupCache): callers must not write to them.
     """
     return _model_constants_cache.get(setup)
 
@@ -319,10 +321,11 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None, recor
     c = model_constants(setup)
     rows = perturbation_rows(setup, perturbation, candidates)
     _rollout(np.array(setup.start), np.ascontiguousarray(thetas.T), c['features'], c['roles'],
-             c['param_offset'], c['depth_sign'], c['command_lo'], c['command_hi'], c['stuck'],
-             c['stuck_value'], c['thrust_gain'], c['lag'], c['allocation_t'], c['m_rb'],
-             c['added_mass'], c['lin'], c['quad'], c['net_weight'], c['moment_arm'], c['kp'],
-             c['kd'], setup.dt, np.array(setup.target), np.array(setup.target_velocity),
+             c['param_offset'], c['vertical_gain'], c['command_lo'], c['command_hi'],
+             c['stuck'], c['stuck_value'], c['thrust_gain'], c['lag'], c['allocation_t'],
+             c['m_rb'], c['added_mass'], c['lin'], c['quad'], c['net_weight'],
+             c['moment_arm'], c['kp'], c['kd'], c['attitude_gain'], c['attitude'], setup.dt,
+             np.array(setup.target), np.array(setup.target_velocity),
              setup.velocity_weight, setup.tolerance, noise_rows, noise is not None,
              rows['thrust_scale'], rows['added_mass_scale'], rows['damping_scale'],
              rows['current_ned'], record, states, commands, cost, time_to_target, final)

@@ -56,6 +56,7 @@ from auv_fault_recovery.core.sim.rollout_setup import initial_state  # noqa: F40
 from auv_fault_recovery.core.sim.rollout_setup import ROLE_DEPTH_HOLD, ROLE_DRIVEN
 from auv_fault_recovery.core.sim.rollout_setup import ROLE_IDLE  # noqa: F401
 from auv_fault_recovery.core.sim.rollout_setup import RolloutResult, RolloutSetup
+from auv_fault_recovery.core.sim.vertical_hold import vertical_hold_command
 import numpy as np
 
 
@@ -126,13 +127,14 @@ def simulate_step(vehicle: VehicleConfig, faults: FaultState, state: np.ndarray,
 
 def depth_hold_law(vehicle: VehicleConfig, faults: FaultState, thruster: int,
                    state: np.ndarray, z_ref: float) -> float:
-    """Return the PD depth-hold command of one vertical thruster: keep z at z_ref."""
-    hold = vehicle.depth_hold
-    direction_z = vehicle.thrusters[thruster].direction[2]
-    # The model knows an inverted thruster's sign (FaultState.controllable): fly it reversed,
-    # or the PD law becomes positive feedback on depth.
-    sign = math.copysign(1.0, direction_z) * (-1.0 if faults.inverted[thruster] else 1.0)
-    return sign * (-hold.kp * (state[2] - z_ref) - hold.kd * state[9])
+    """
+    Return one vertical thruster's hold command: z at z_ref, and level where the vehicle says.
+
+    vertical_hold.py: the depth hold signed by the thruster's direction (an inverted thruster,
+    which the model knows, flown reversed, or the PD law becomes positive feedback on depth),
+    plus roll and pitch for a vehicle with an attitude hold.
+    """
+    return vertical_hold_command(vehicle, faults, thruster, state, z_ref)
 
 
 def depth_hold_command(setup: RolloutSetup, state: np.ndarray, thruster: int) -> float:
