@@ -37,6 +37,9 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
     control command; the truth's simulation excluded), median over its flights;
   scenarios_final_error_p95_m_<method> (scenarios_final_error_p95_m_recovery,
     scenarios_final_error_p95_m_mpc, ...);
+  scenarios_max_tilt_deg_p95, scenarios_depth_error_m_p95: over the recovery's flights, from the
+    fault on, the largest |roll| or |pitch| and distance from the start depth (issue #29: the
+    planar error alone cannot tell a flight that flipped);
   scenarios_worst_class_margin: min over classes (fault type x start x condition) of
     success(recovery) - max(success of reallocation, top1, paper, paper_refined);
     scenarios_worst_class_margin_held the same on the held criterion;
@@ -182,6 +185,11 @@ def main() -> None:
         print(f'BENCH scenarios_cpu_s_p50_{method} {figures["cpu_p50_s"]:.2f}')
     for method, figures in summary.items():
         print(f'BENCH scenarios_final_error_p95_m_{method} {figures["final_error_p95_m"]:.3f}')
+    if 'recovery' in summary:
+        # Over the recovery's flights, from the fault on (FlightResult.max_tilt_deg, ...).
+        print(f'BENCH scenarios_max_tilt_deg_p95 {summary["recovery"]["max_tilt_deg_p95"]:.2f}')
+        print(f'BENCH scenarios_depth_error_m_p95 '
+              f'{summary["recovery"]["depth_error_m_p95"]:.3f}')
     print(f'BENCH scenarios_worst_class_margin {worst_class_margin(rows):.3f}')
     print(f'BENCH scenarios_worst_class_margin_held '
           f'{worst_class_margin(rows, criterion="held"):.3f}')

@@ -109,6 +109,11 @@ def _p50(values) -> float:
     return float(np.percentile(values, 50)) if values.size else math.nan
 
 
+def _p95(values) -> float:
+    values = np.array([v for v in values if math.isfinite(v)])
+    return float(np.percentile(values, 95)) if values.size else math.nan
+
+
 def method_summary(rows) -> dict:
     """
     Return per method: count, success shares, errors, compute and CPU p50, the budget.
@@ -137,6 +142,9 @@ def method_summary(rows) -> dict:
             'final_error_p95_m': float(np.percentile(errors, 95)) if errors.size else math.nan,
             'compute_p50_s': _p50(as_float(row['compute_s']) for row in mine),
             'cpu_p50_s': _p50(as_float(row.get('cpu_s', '')) for row in mine),
+            'max_tilt_deg_p95': _p95(as_float(row.get('max_tilt_deg') or 'nan') for row in mine),
+            'depth_error_m_p95': _p95(as_float(row.get('max_depth_error_m') or 'nan')
+                                      for row in mine),
             'budget': budgets.get(method, ''),
             'raised': sum(1 for row in rows if row['method'] == method and row['exception']),
             'infeasible': sum(1 for row in rows if row['method'] == method and

@@ -44,7 +44,8 @@ SCENARIO_COLUMNS = (
     'current_north', 'current_east', 'command_noise_std', 'variant', 'overrides', 'faults')
 RESULT_COLUMNS = ('final_error_m', 'time_to_near_s', 'reached', 'feasible', 'replans',
                   'strategy', 'compute_s', 'error', 'held', 'holds_position',
-                  'hold_max_error_m', 'end_speed_mps', 'cpu_s', 'budget')
+                  'hold_max_error_m', 'end_speed_mps', 'cpu_s', 'budget', 'max_tilt_deg',
+                  'max_depth_error_m')
 RUN_COLUMNS = ('exception', 'extra', 'task_s', 'worker')
 COLUMNS = SCENARIO_COLUMNS + RESULT_COLUMNS + RUN_COLUMNS
 # What differs between two runs of the same scenario: timings and placement.

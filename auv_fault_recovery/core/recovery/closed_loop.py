@@ -283,6 +283,12 @@ class FlightResult:
     # CPU of everything the method computed (module docstring); a timing, so not compared.
     cpu_s: float = field(default=math.nan, compare=False)
     budget: str = ''           # what bounds its computation, e.g. 'DE 250 generations/plan'
+    # From the fault on: the largest |roll| or |pitch|, deg, and distance from the start depth,
+    # m (issue #29: a vehicle that levels itself by its metacentric height or its attitude hold
+    # stays within a few degrees; one that does neither can flip while its planar error looks
+    # perfect).
+    max_tilt_deg: float = math.nan
+    max_depth_error_m: float = math.nan
 
     def as_row(self) -> dict:
         """Return a flat, CSV-friendly dict."""
@@ -295,12 +301,24 @@ class FlightResult:
                 'first_isolation_kind': self.first_isolation_kind,
                 'holds_position': self.holds_position,
                 'hold_max_error_m': self.hold_max_error_m, 'end_speed_mps': self.end_speed_mps,
-                'held': self.held, 'cpu_s': self.cpu_s, 'budget': self.budget}
+                'held': self.held, 'cpu_s': self.cpu_s, 'budget': self.budget,
+                'max_tilt_deg': self.max_tilt_deg, 'max_depth_error_m': self.max_depth_error_m}
 
 
 def holds_position(vehicle: VehicleConfig, faults: FaultState) -> bool:
     """Return whether the thrusters left can stop the vehicle on a point (PlanarAllocation)."""
     return PlanarAllocation(vehicle, faults, FeedbackGains().rcond).holds_position
+
+
+def attitude_figures(times: np.ndarray, states: np.ndarray, fault_s: float,
+                     z_ref: float) -> tuple:
+    """Return (max |roll| or |pitch|, deg; max |z - z_ref|, m) of the states from fault_s on."""
+    after = states[times >= fault_s - 1e-9]
+    if not len(after):
+        return math.nan, math.nan
+    euler = dynamics.quaternion_to_euler(after[:, dynamics.STATE_QUATERNION])
+    return (float(np.degrees(np.abs(euler[:, :2]).max())),
+            float(np.abs(after[:, 2] - z_ref).max()))
 
 
 def hold_figures(times: np.ndarray, states: np.ndarray, goal_xy, can_hold: bool,
@@ -524,6 +542,7 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
     times, states = np.array(times), np.array(states)
     can_hold = feasible and holds_position(model, final_faults)
     hold_max, end_speed, held = hold_figures(times, states, goal[:2], can_hold)
+    tilt_deg, depth_error = attitude_figures(times, states, fault_s, START_POSITION[2])
     replans = executive.status(end_s)['replans'] if executive is not None else 0
     strategy = {'none': 'nominal', 'pinv': 'pinv'}.get(method, values['strategy'])
     if executive is not None and executive.active is not None:
@@ -541,6 +560,6 @@ def fly_trajectory(scenario: FlightScenario, method: str, overrides: dict | None
                           detection_s=told_s - fault_s, first_isolation=first_isolation,
                           first_isolation_kind=first_kind, holds_position=can_hold,
                           hold_max_error_m=hold_max, end_speed_mps=end_speed, held=held,
-                          cpu_s=cpu_s,
+                          cpu_s=cpu_s, max_tilt_deg=tilt_deg, max_depth_error_m=depth_error,
                           budget=method_budget(method, settings, generations, flown_spec))
     return result, times, states

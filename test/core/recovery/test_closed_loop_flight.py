@@ -19,7 +19,7 @@ from dataclasses import replace
 import math
 import multiprocessing
 
-from auv_fault_recovery.core.model import FaultState, load_default_vehicle
+from auv_fault_recovery.core.model import dynamics, FaultState, load_default_vehicle
 from auv_fault_recovery.core.planning import plan_recovery
 from auv_fault_recovery.core.recovery import closed_loop, CRUISE_S, ExecutiveSettings, \
     FlightScenario, fly_method, fly_trajectory, method_values, RecoveryExecutive
@@ -143,8 +143,15 @@ def _flown_after_isolation_s(method: str, duration_s: float) -> float:
 def test_the_latency_model_tells_the_true_fault_at_its_latency() -> None:
     scenario = FlightScenario('stuck', 4, fault_value=0.3, start='cruising', goal=(0.0, 3.0),
                               detection_latency_s=0.4, duration_s=5.0)
-    result, times, _ = fly_trajectory(scenario, 'pinv')
+    result, times, states = fly_trajectory(scenario, 'pinv')
     assert result.detection_s == pytest.approx(0.4)
+    # The attitude and depth figures are the trajectory's, from the fault on: the Girona 500
+    # stays level by its metacentric height and holds its depth.
+    after = states[times >= CRUISE_S - 1e-9]
+    euler = np.degrees(np.abs(dynamics.quaternion_to_euler(after[:, 3:7])[:, :2]))
+    assert result.max_tilt_deg == pytest.approx(euler.max()) and result.max_tilt_deg < 10.0
+    assert result.max_depth_error_m == pytest.approx(np.abs(after[:, 2] - 5.0).max())
+    assert result.max_depth_error_m < 0.3
     assert result.first_isolation == 'sway stuck at 0.30'
     assert result.first_isolation_kind == 'stuck'
     assert times[-1] == pytest.approx(CRUISE_S + 0.4 + _flown_after_isolation_s('pinv', 5.0))
