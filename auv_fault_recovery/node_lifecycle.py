@@ -245,3 +245,14 @@ class ManagedNode(LifecycleNode):
             self.get_logger().error(f'lifecycle: stopping the outputs failed (the managed '
                                     f'publishers are disabled anyway): {traceback.format_exc()}')
         super().on_deactivate(state)
+
+    def destroy_node(self) -> None:
+        """
+        Destroy the node and its lifecycle state machine, so that it leaves the graph.
+
+        rclpy's LifecycleNode (Jazzy) never destroys its state machine, which holds the node's
+        handle: a destroyed node stayed on the graph until its process ended (an in-process
+        node of one test was still seen by the next; cf. ros2/rclpy#1710).
+        """
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()

@@ -393,3 +393,18 @@ def test_ctrl_c_during_a_configure_asked_for_abandons_the_warm_up(
         probe.node.destroy_client(client)
     log = recovery.log()
     assert 'Traceback' not in log and 'rollout kernels ready' not in log, log[-4000:]
+
+
+@pytest.mark.parametrize('module, cls', [('fault_monitor_node', 'FaultMonitorNode'),
+                                         ('mock_vehicle_node', 'MockVehicleNode')])
+def test_a_destroyed_managed_node_leaves_the_graph(module, cls, ros_context, probe) -> None:
+    # rclpy's LifecycleNode keeps its node handle alive in its state machine: without the
+    # base's destroy_node, an in-process node stayed on the graph until the process ended
+    # (and the next test saw a node of that name that was not its own).
+    import importlib
+    node = getattr(importlib.import_module(f'auv_fault_recovery.{module}'), cls)(
+        context=ros_context)
+    name = node.get_name()
+    assert probe.wait_for_node(name, 10.0)
+    node.destroy_node()
+    assert probe.wait_for_node_gone(name, 10.0)

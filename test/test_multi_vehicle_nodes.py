@@ -186,9 +186,14 @@ def test_each_vehicle_publishes_its_own_clock_and_namespaced_diagnostics(
                             for i in range(2) for n in VEHICLE.thruster_names}
         assert probe.node.count_publishers('/clock') == 0
         for i in range(2):
-            info = probe.node.get_publishers_info_by_topic(f'{base}/auv{i + 1}/clock')
-            assert [(p.node_namespace, p.node_name) for p in info] == [
-                (f'{base}/auv{i + 1}', 'mock_vehicle_node')]
+            # The graph may know an endpoint a moment before the node that owns it
+            # ('_NODE_NAME_UNKNOWN_'): wait for it to resolve.
+            def clock_publishers(i=i) -> list:
+                info = probe.node.get_publishers_info_by_topic(f'{base}/auv{i + 1}/clock')
+                return [(p.node_namespace, p.node_name) for p in info]
+            owner = [(f'{base}/auv{i + 1}', 'mock_vehicle_node')]
+            assert probe.wait_for(lambda: clock_publishers() == owner, 10.0), \
+                clock_publishers()
     finally:
         codes = [p.stop() for p in processes]
     assert codes == [0] * len(codes)
