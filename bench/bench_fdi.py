@@ -40,16 +40,20 @@ the noise then shows in the residual).
 
 Prints `BENCH fdi_latency_s_p95 <s>` (target <= 0.5), `BENCH fdi_false_alarms <count>`
 (target 0), `BENCH fdi_double_fault_isolation_share` (target >= 0.95), `BENCH
-fdi_double_fault_latency_s_p95` and the wall time.
+fdi_double_fault_latency_s_p95` and the wall time, all on the Girona 500; then (a) and (b) on the
+BlueROV2 Heavy (or each --vehicle): `BENCH fdi_latency_s_p95_bluerov2_heavy`, `BENCH
+fdi_false_alarms_bluerov2_heavy` (the same targets, issue #29).
 """
 
 import argparse
 import math
+from pathlib import Path
 import time
 
 from auv_fault_recovery.core.control import NominalController
 from auv_fault_recovery.core.estimation import DetectorConfig, FaultDetector
-from auv_fault_recovery.core.model import dynamics, FaultState, load_default_vehicle, VehicleConfig
+from auv_fault_recovery.core.model import dynamics, FaultState, load_default_vehicle, \
+    load_vehicle_config, VehicleConfig
 from auv_fault_recovery.core.sim import rollout
 import numpy as np
 
@@ -57,6 +61,7 @@ DT = 0.02                 # s, mock vehicle rate_hz 50
 COMMAND_NOISE = 0.02      # mock vehicle command_noise_std
 THRUST_NOISE = 1.0        # N, mock vehicle thrust_noise_std
 MIN_COMMAND = 0.2         # the target's "commands >= 20 % of full scale"
+BUNDLED_SECOND_VEHICLE = Path(__file__).resolve().parents[1] / 'config' / 'bluerov2_heavy.yaml'
 
 
 class Plant:
@@ -226,6 +231,9 @@ def main() -> None:
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--unknown-command-noise', action='store_true',
                         help='give the detector the command before the noise')
+    parser.add_argument('--vehicle', type=Path, action='append', default=None,
+                        help='a further vehicle file whose latency and false alarms are printed '
+                        'with its name as suffix (default: the bundled BlueROV2 Heavy)')
     args = parser.parse_args()
     vehicle = load_default_vehicle()
     rng = np.random.default_rng(args.seed)
@@ -256,6 +264,30 @@ def main() -> None:
     print(f'BENCH fdi_double_fault_isolation_share {len(isolated) / len(double):.3f}')
     print(f'BENCH fdi_double_fault_latency_s_p95 {percentile(double, 95):.3f}')
     print(f'BENCH fdi_wall_s {wall:.1f}')
+    others = args.vehicle if args.vehicle is not None else [BUNDLED_SECOND_VEHICLE]
+    for path in others:
+        other_vehicle(load_vehicle_config(path), args)
+
+
+def other_vehicle(vehicle: VehicleConfig, args) -> None:
+    """
+    Print another vehicle's latency and false-alarm figures, its name as the BENCH suffix.
+
+    The same detector defaults, the same 1 N of thrust-feedback noise (the mock's default): its
+    thresholds are fractions of each thruster's maximum thrust, so a 40 N thruster's noise is a
+    larger share of them than a 90 N one's (issue #29 item 5).
+    """
+    rng = np.random.default_rng(args.seed)
+    latencies, pre_alarms, misisolations, watched = latency_trials(
+        vehicle, rng, args.trials, args.window, args.unknown_command_noise)
+    alarms, peak, distance = nominal_run(vehicle, rng, args.minutes, args.unknown_command_noise)
+    found = latencies[np.isfinite(latencies)]
+    print(f'fdi {vehicle.name}: {args.trials} dead-thruster trials, {len(found)} isolated, '
+          f'{misisolations} wrong reports first, {pre_alarms} false alarms over {watched:.0f} s '
+          f'before the faults; {alarms} over {args.minutes:g} min of nominal flight '
+          f'({distance:.0f} m), peak |residual| / threshold {peak:.2f}')
+    print(f'BENCH fdi_latency_s_p95_{vehicle.name} {percentile(latencies, 95):.3f}')
+    print(f'BENCH fdi_false_alarms_{vehicle.name} {alarms}')
 
 
 if __name__ == '__main__':
