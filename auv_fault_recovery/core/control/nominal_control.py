@@ -16,7 +16,8 @@
 The vehicle's normal go-to-point controller, and the fault-aware re-allocation baseline.
 
 Control law (body frame FRD, the four controllable axes X, Y, Z, N; roll and pitch are left to
-the metacentric restoring moment, CoG 5 cm below CoB):
+the metacentric restoring moment, CoG 5 cm below CoB, except for a vehicle with an attitude
+hold, whose K and M rows are controlled too, toward zero roll and pitch):
   1. guidance: beyond `line_of_sight_radius` (horizontal distance to the goal) the vehicle heads
      for the goal (line of sight) and asks for surge only, cut by cos(heading error) so it turns
      before it speeds up; within the radius it holds the heading it had when it got there and
@@ -49,6 +50,11 @@ import numpy as np
 CONTROLLED_AXES = (0, 1, 2, 5)
 """Rows of the 6-DOF wrench the controller acts on: X (surge), Y (sway), Z (heave), N (yaw)."""
 AXIS_NAMES = ('surge', 'sway', 'heave', 'yaw')
+# And K (roll), M (pitch) for a vehicle with an attitude hold (VehicleConfig.attitude_hold):
+# its metacentric height does not level it, so the controller asks for zero roll and pitch too,
+# with the yaw loop's gains (issue #29).
+ATTITUDE_AXES = (3, 4)
+ATTITUDE_NAMES = ('roll', 'pitch')
 
 
 @dataclass(frozen=True)
@@ -108,26 +114,30 @@ class NominalController:
         self.usable_mask.setflags(write=False)
         self.thrust_gain = gain
 
+        self._levels = vehicle.attitude_hold.active
+        self._axes = CONTROLLED_AXES + ATTITUDE_AXES if self._levels else CONTROLLED_AXES
+        names = AXIS_NAMES + ATTITUDE_NAMES if self._levels else AXIS_NAMES
         columns = np.flatnonzero(self.usable_mask)
-        allocation = vehicle.thruster_allocation[list(CONTROLLED_AXES)][:, columns] * \
+        allocation = vehicle.thruster_allocation[list(self._axes)][:, columns] * \
             gain[columns]
         reachable = np.linalg.norm(allocation, axis=1) > 1e-9 if columns.size else \
-            np.zeros(len(CONTROLLED_AXES), dtype=bool)
-        self.reachable_axes = tuple(AXIS_NAMES[i] for i in np.flatnonzero(reachable))
+            np.zeros(len(self._axes), dtype=bool)
+        self.reachable_axes = tuple(names[i] for i in np.flatnonzero(reachable))
         self._reachable = reachable
         self._columns = columns
         self._pinv = np.linalg.pinv(allocation, rcond=self.gains.rcond) if columns.size else \
-            np.zeros((0, len(CONTROLLED_AXES)))
+            np.zeros((0, len(self._axes)))
 
         max_thrust = vehicle.max_thrust
         # Force limits of each thruster at its command limits (f = max_thrust |c| c).
         self._force_min = -max_thrust * vehicle.command_min ** 2
         self._force_max = max_thrust * vehicle.command_max ** 2
         mass = np.diag(vehicle.mass_matrix)
-        self._mass = mass[list(CONTROLLED_AXES)]
-        self._linear_damping = np.asarray(vehicle.linear_damping)[list(CONTROLLED_AXES)]
-        self._quadratic_damping = np.asarray(vehicle.quadratic_damping)[list(CONTROLLED_AXES)]
-        self._loop_gains = np.array([self.gains.velocity_gain] * 3 + [self.gains.yaw_rate_gain])
+        self._mass = mass[list(self._axes)]
+        self._linear_damping = np.asarray(vehicle.linear_damping)[list(self._axes)]
+        self._quadratic_damping = np.asarray(vehicle.quadratic_damping)[list(self._axes)]
+        self._loop_gains = np.array([self.gains.velocity_gain] * 3 + [self.gains.yaw_rate_gain] *
+                                    (3 if self._levels else 1))
         self._held_heading: float | None = None
 
     @classmethod
@@ -200,14 +210,26 @@ class NominalController:
                                  g.max_vertical_speed))
         yaw_rate = float(np.clip(g.heading_gain * heading_error, -g.max_yaw_rate,
                                  g.max_yaw_rate))
-        return np.array([horizontal[0], horizontal[1], vertical, yaw_rate])
+        if not self._levels:
+            return np.array([horizontal[0], horizontal[1], vertical, yaw_rate])
+        # Level: roll and pitch rates back to zero attitude, as the heading's, capped alike.
+        roll = math.atan2(rotation[2, 1], rotation[2, 2])
+        pitch = -math.asin(max(-1.0, min(1.0, rotation[2, 0])))
+        return np.array([horizontal[0], horizontal[1], vertical, yaw_rate,
+                         float(np.clip(-g.heading_gain * roll, -g.max_yaw_rate, g.max_yaw_rate)),
+                         float(np.clip(-g.heading_gain * pitch, -g.max_yaw_rate,
+                                       g.max_yaw_rate))])
 
     def wrench(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Return the desired body forces and yaw moment [X, Y, Z, N]; 0 on unreachable axes."""
+        """
+        Return the desired body forces and yaw moment [X, Y, Z, N]; 0 on unreachable axes.
+
+        For a vehicle with an attitude hold also the roll and pitch moments [..., K, M].
+        """
         state, goal = self._check(state, goal)
         rotation = self._rotation(state)
         desired = self._desired_velocity(state, goal, rotation)
-        nu = state[dynamics.STATE_VELOCITY][list(CONTROLLED_AXES)]
+        nu = state[dynamics.STATE_VELOCITY][list(self._axes)]
         tau = self._mass * self._loop_gains * (desired - nu) + \
             (self._linear_damping + self._quadratic_damping * np.abs(desired)) * desired + \
             self._restoring(rotation)
@@ -221,13 +243,16 @@ class NominalController:
         r_g, r_b = self.vehicle.center_of_gravity, self.vehicle.center_of_buoyancy
         yaw_moment = r_g[0] * f_g[1] - r_g[1] * f_g[0] + r_b[0] * f_b[1] - r_b[1] * f_b[0]
         force = f_g + f_b
+        if self._levels:
+            # Roll and pitch: the loop levels the vehicle against its restoring moment.
+            return -np.array([force[0], force[1], force[2], yaw_moment, 0.0, 0.0])
         return -np.array([force[0], force[1], force[2], yaw_moment])
 
     def allocate(self, wrench: np.ndarray) -> np.ndarray:
-        """Return the normalised thruster commands that best give a wrench (X, Y, Z, N)."""
+        """Return the normalised thruster commands that best give a wrench (X, Y, Z, N[, K, M])."""
         wrench = np.asarray(wrench, dtype=float)
-        if wrench.shape != (len(CONTROLLED_AXES),) or not np.all(np.isfinite(wrench)):
-            raise ValueError(f'wrench: expected {len(CONTROLLED_AXES)} finite numbers, got '
+        if wrench.shape != (len(self._axes),) or not np.all(np.isfinite(wrench)):
+            raise ValueError(f'wrench: expected {len(self._axes)} finite numbers, got '
                              f'{wrench!r}')
         forces = np.zeros(self.vehicle.thruster_count)
         forces[self._columns] = self._pinv @ np.where(self._reachable, wrench, 0.0)

@@ -214,3 +214,29 @@ def test_desired_velocity_respects_the_speed_limits() -> None:
     assert controller.desired_velocity(state, np.array([0.0, 10.0, 0.0]))[3] > 0.0
     controller.reset()
     assert controller.desired_velocity(state, np.array([0.0, -10.0, 0.0]))[3] < 0.0
+
+
+def test_a_vehicle_with_an_attitude_hold_is_flown_level() -> None:
+    # The BlueROV2 Heavy (1 cm metacentric height) asks for zero roll and pitch too: it reaches
+    # the goal level; without the hold in its file the same controller rolls it over.
+    import dataclasses
+    from auv_fault_recovery.core.model import AttitudeHold, dynamics, load_vehicle_config
+    from auv_fault_recovery.core.sim import initial_state, simulate_step
+    from repo_paths import REPO_ROOT
+    heavy = load_vehicle_config(REPO_ROOT / 'config' / 'bluerov2_heavy.yaml')
+    goal = np.array([3.0, 2.0, 5.0])
+    tilts, errors = [], []
+    for vehicle in (heavy, dataclasses.replace(heavy, attitude_hold=AttitudeHold())):
+        controller = NominalController(vehicle)
+        assert ('roll' in controller.reachable_axes) == vehicle.attitude_hold.active
+        state = initial_state(vehicle, position=(0.0, 0.0, 5.0))
+        tilt = 0.0
+        for _ in range(600):
+            state = simulate_step(vehicle, FaultState.healthy(8), state,
+                                  controller.command(state, goal), 0.05)
+            euler = dynamics.quaternion_to_euler(state[dynamics.STATE_QUATERNION])
+            tilt = max(tilt, float(np.degrees(np.abs(euler[:2]).max())))
+        tilts.append(tilt)
+        errors.append(float(np.linalg.norm(state[:2] - goal[:2])))
+    assert tilts[0] < 5.0 and errors[0] < 0.01
+    assert tilts[1] > 90.0
