@@ -666,3 +666,23 @@ def test_the_summary_says_which_strategy_flew() -> None:
     # A plan of the paper's strategies has no portfolio: the policy it flies is named.
     assert summary.portfolio_text({'strategy_label': 'policy 2', 'strategy': 'open_loop'},
                                   0.2) == 'flown: policy 2 (open_loop; no portfolio scored)'
+
+
+def test_the_vehicle_option_reaches_the_nodes_and_names_the_thrusters(tmp_path) -> None:
+    # --vehicle FILE: the thrusters are that vehicle's (by name or index), and every node gets
+    # the file as vehicle_config; a file that does not load is a usage error.
+    from repo_paths import REPO_ROOT
+    path = REPO_ROOT / 'config' / 'bluerov2_heavy.yaml'
+    heavy = demo.chosen_vehicle(['--vehicle', str(path), '--thruster', 'h_front_port'])
+    assert heavy.name == 'bluerov2_heavy'
+    args = scenario.parse_args(['--vehicle', str(path), '--thruster', 'h_front_port'],
+                               heavy.thruster_names, (heavy.command_min, heavy.command_max))
+    assert args.thruster_index == heavy.thruster_names.index('h_front_port')
+    arguments = scenario.node_arguments(args)
+    assert {arguments[name]['vehicle_config'] for name in arguments} == {str(path.resolve())}
+    assert demo.chosen_vehicle([]).name == 'girona500'
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('name: nothing\n')
+    with pytest.raises(SystemExit) as stop:
+        demo.chosen_vehicle(['--vehicle', str(broken)])
+    assert stop.value.code == 2

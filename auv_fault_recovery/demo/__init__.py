@@ -77,13 +77,34 @@ def report_run(record: dict, result: dict, args, output, names: tuple) -> None:
         print(f'  {name}')
 
 
+def chosen_vehicle(argv: list[str]):
+    """
+    Return the vehicle of --vehicle FILE (the bundled Girona 500 without it).
+
+    Read before the other options, whose thrusters are that vehicle's; a file that does not load
+    is a usage error (exit 2) with the reason.
+    """
+    import argparse
+    from auv_fault_recovery.core.model import load_default_vehicle, load_vehicle_config
+    first = argparse.ArgumentParser(add_help=False)
+    first.add_argument('--vehicle', default=None)
+    known, _ = first.parse_known_args(argv)
+    if known.vehicle is None:
+        return load_default_vehicle()
+    try:
+        return load_vehicle_config(known.vehicle)
+    except ValueError as error:
+        print(f'recovery_demo: error: --vehicle: {error}', file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return its exit code (0: the vehicle reached the goal; scenario.py)."""
-    from auv_fault_recovery.core.model import load_default_vehicle
     result: dict[str, Any] = {'reached': False}
-    vehicle = load_default_vehicle()
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        args = parse_args(sys.argv[1:] if argv is None else argv, vehicle.thruster_names,
+        vehicle = chosen_vehicle(argv)
+        args = parse_args(argv, vehicle.thruster_names,
                           (vehicle.command_min, vehicle.command_max))
     except SystemExit as stop:
         if stop.code:       # a usage error (argparse printed it): the RESULT line still ends

@@ -80,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
                     'toward the goal, a thruster fault, detection, planning, recovery, report.',
         epilog=EPILOG, formatter_class=_Formatter)
     parser.set_defaults(single_fault_given=False)
+    parser.add_argument('--vehicle', default=None, metavar='FILE',
+                        help='vehicle file of the three nodes (vehicle_config) and of the '
+                        'thrusters named here (default: the bundled Girona 500; e.g. '
+                        'config/bluerov2_heavy.yaml)')
     parser.add_argument('--thruster', default='0', action=_SingleFault,
                         help='failing thruster: index or name (0 surge_port, 1 surge_starboard, '
                              '2 heave_bow, 3 heave_stern, 4 sway)')
@@ -222,6 +226,9 @@ def node_arguments(args: argparse.Namespace) -> dict:
     if args.planner_noise is not None:
         recovery['noise_std'] = _float(args.planner_noise)
     monitor = {'use_sim_time': 'true'}
+    if args.vehicle is not None:
+        for target in (mock, recovery, monitor):
+            target['vehicle_config'] = str(Path(args.vehicle).resolve())
     for target, extra in ((mock, args.mock_param), (recovery, args.recovery_param),
                           (monitor, args.monitor_param)):
         for item in extra:
