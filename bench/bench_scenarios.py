@@ -37,6 +37,9 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
     control command; the truth's simulation excluded), median over its flights;
   scenarios_final_error_p95_m_<method> (scenarios_final_error_p95_m_recovery,
     scenarios_final_error_p95_m_mpc, ...);
+  scenarios_success_recovery_<vehicle>, _held_, scenarios_final_error_p95_m_recovery_<vehicle>:
+    the recovery's figures again, named by the campaign's vehicle (its `vehicle` key; the
+    Girona 500, girona500, by default);
   scenarios_max_tilt_deg_p95, scenarios_depth_error_m_p95: over the recovery's flights, from the
     fault on, the largest |roll| or |pitch| and distance from the start depth (issue #29: the
     planar error alone cannot tell a flight that flipped);
@@ -186,6 +189,13 @@ def main() -> None:
     for method, figures in summary.items():
         print(f'BENCH scenarios_final_error_p95_m_{method} {figures["final_error_p95_m"]:.3f}')
     if 'recovery' in summary:
+        # The recovery's figures again with the vehicle's name (issue #29: per vehicle).
+        vehicle = config.vehicle_name or load_default_vehicle().name
+        figures = summary['recovery']
+        print(f'BENCH scenarios_success_recovery_{vehicle} {figures["success"]:.3f}')
+        print(f'BENCH scenarios_success_held_recovery_{vehicle} {figures["success_held"]:.3f}')
+        print(f'BENCH scenarios_final_error_p95_m_recovery_{vehicle} '
+              f'{figures["final_error_p95_m"]:.3f}')
         # Over the recovery's flights, from the fault on (FlightResult.max_tilt_deg, ...).
         print(f'BENCH scenarios_max_tilt_deg_p95 {summary["recovery"]["max_tilt_deg_p95"]:.2f}')
         print(f'BENCH scenarios_depth_error_m_p95 '

@@ -394,3 +394,38 @@ def test_outcome_counts_exclude_infeasible_and_errors() -> None:
     assert (outcome.failed, outcome.infeasible, len(outcome.flown)) == (1, 1, 2)
     assert outcome.success == 0.5
     assert Path(TABLE_NAME).suffix == '.csv'
+
+
+def test_a_campaign_names_its_vehicle_and_its_thrusters(tmp_path) -> None:
+    # `vehicle:` a file (here the bundled BlueROV2 Heavy, found in config/): the thrusters are
+    # its names, the ids and the tasks carry it, and the bundled vehicle's ids do not change.
+    data = small_campaign(vehicle='bluerov2_heavy.yaml', thrusters=['h_front_port', 5],
+                          conditions={'nominal': {}}, seeds=1)
+    config = campaign_config_from_dict(data, NAMES)
+    assert config.vehicle_name == 'bluerov2_heavy'
+    specs = expand(config, ('recovery',), NAMES)
+    assert {s.thruster_name for s in specs} == {'h_front_port', 'v_front_port'}   # ArduSub order
+    assert all(s.scenario_id.startswith('bluerov2_heavy-') for s in specs)
+    task = specs[0].to_task()
+    assert task['vehicle'] == config.vehicle_file and Path(task['vehicle']).is_file()
+    assert specs[0].table_fields()['vehicle'] == 'bluerov2_heavy'
+    plain = specs_of(small_campaign(conditions={'nominal': {}}, seeds=1))
+    assert 'vehicle' not in plain[0].to_task() and '-bluerov2' not in plain[0].scenario_id
+    with pytest.raises(ValueError, match='thruster'):
+        campaign_config_from_dict(small_campaign(vehicle='bluerov2_heavy.yaml'), NAMES)
+    with pytest.raises(ValueError):
+        campaign_config_from_dict(small_campaign(vehicle='no_such_vehicle.yaml'), NAMES)
+
+
+def test_a_task_flies_the_vehicle_it_names() -> None:
+    # The runner loads the task's vehicle file and hands it to the flight.
+    from auv_fault_recovery.campaign.runner import run_task
+    data = {'flight': 'auv_fault_recovery.core.recovery.closed_loop:fly_method',
+            'vehicle': 'bluerov2_heavy.yaml', 'faults': [{'type': 'dead'}],
+            'thrusters': ['h_front_port'], 'goals': [[0.5, 0.0]], 'methods': ['none'],
+            'scenario': {'duration_s': 2.0}}
+    config = campaign_config_from_dict(data, NAMES)
+    [spec] = expand(config, ('none',), NAMES)
+    outcome = run_task(spec.to_task(), config.flight)
+    assert outcome['exception'] == ''
+    assert math.isfinite(float(outcome['result']['max_tilt_deg']))

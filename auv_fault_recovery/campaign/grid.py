@@ -20,6 +20,9 @@ condition x variant (recovery-parameter overrides) x seed x method, in that nest
 `--limit N` takes whole groups of methods of the first faults. Keys of the YAML:
 
   flight: module:function            the flight function (fly_method's signature)
+  vehicle: bluerov2_heavy.yaml       the vehicle file the flights fly (default: the bundled
+                                     Girona 500): relative to the campaign's folder or to
+                                     config/; the thrusters below are its names
   methods: all | [none, recovery]    `all` = the flight module's METHODS
   faults: [{type: dead}, {type: partial, value: 0.5}, ...]
                                      a fault may bring others, on named thrusters, `delay_s`
@@ -41,6 +44,7 @@ every FlightScenario field, the overrides), so a resumed campaign never mixes in
 under another definition.
 """
 
+import dataclasses
 from dataclasses import dataclass
 import hashlib
 import itertools
@@ -54,7 +58,7 @@ import yaml
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
 STARTS = ('rest', 'cruising')
 CONFIG_KEYS = {'flight', 'methods', 'faults', 'thrusters', 'starts', 'goals', 'conditions',
-               'variants', 'seeds', 'scenario', 'description'}
+               'variants', 'seeds', 'scenario', 'description', 'vehicle'}
 CONDITION_KEYS = {'damping_scale', 'thrust_scale', 'current_ned', 'command_noise_std'}
 # FlightScenario fields the grid sets; `scenario:` may set any other field for every scenario
 # (e.g. duration_s, detection_latency_s or detection, command_noise_std, search_generations).
@@ -166,6 +170,8 @@ class ScenarioSpec:
     overrides: tuple          # sorted (name, value) pairs of recovery-node parameters
     seed: int
     scenario: tuple           # sorted (name, value) pairs: the FlightScenario's fields
+    vehicle_file: str = ''    # the campaign's vehicle file ('': the flight's default vehicle)
+    vehicle_name: str = ''
 
     @property
     def scenario_class(self) -> str:
@@ -193,12 +199,16 @@ class ScenarioSpec:
             'variant': self.variant, 'overrides': json.dumps(dict(self.overrides),
                                                              sort_keys=True),
             'faults': f'{self.thruster_name} {self.fault.label}',
+            'vehicle': self.vehicle_name,
         }
 
     def to_task(self) -> dict:
         """Return what a Dask worker needs, as plain data (no classes of this package)."""
-        return {'scenario_id': self.scenario_id, 'method': self.method,
+        task = {'scenario_id': self.scenario_id, 'method': self.method,
                 'scenario': self.scenario_kwargs(), 'overrides': dict(self.overrides)}
+        if self.vehicle_file:
+            task['vehicle'] = self.vehicle_file
+        return task
 
 
 @dataclass(frozen=True)
@@ -216,6 +226,9 @@ class CampaignConfig:
     methods: tuple | None = None
     common: tuple = ()        # sorted (name, value) pairs: FlightScenario fields for all
     description: str = ''
+    vehicle_file: str = ''    # the `vehicle` key, resolved ('': the flight's default vehicle)
+    vehicle_name: str = ''
+    vehicle_thrusters: tuple = ()   # its thruster names, which the grid's thrusters name
 
     def __post_init__(self) -> None:
         """Check that no axis is empty and that names are unique."""
@@ -234,9 +247,7 @@ class CampaignConfig:
 
     def with_flight(self, flight: str) -> 'CampaignConfig':
         """Return the campaign with another flight function."""
-        return CampaignConfig(flight, self.faults, self.thrusters, self.starts, self.goals,
-                              self.conditions, self.variants, self.seeds, self.methods,
-                              self.common, self.description)
+        return dataclasses.replace(self, flight=flight)
 
 
 def _number(value: Any, where: str) -> float:
@@ -272,14 +283,39 @@ def _overrides(data: Any, where: str) -> tuple:
     return tuple(sorted(data.items()))
 
 
-def campaign_config_from_dict(data: Any, thruster_names: tuple) -> CampaignConfig:
-    """Return the validated campaign of a parsed YAML mapping (thrusters by these names)."""
+def _vehicle_file(value: Any, folder: Path | None) -> Path:
+    """Return the `vehicle` key's file: as given, in the campaign's folder, or in config/."""
+    if not isinstance(value, str) or not value:
+        raise ValueError(f'campaign: vehicle must be a vehicle file name, got {value!r}')
+    for candidate in (Path(value), *((folder / value,) if folder else ()),
+                      Path(__file__).resolve().parents[2] / 'config' / value):
+        if candidate.is_file():
+            return candidate.resolve()
+    return bundled_config_path(Path(value).name)
+
+
+def campaign_config_from_dict(data: Any, thruster_names: tuple,
+                              folder: Path | None = None) -> CampaignConfig:
+    """
+    Return the validated campaign of a parsed YAML mapping (thrusters by these names).
+
+    With a `vehicle` key the thrusters are that vehicle's (thruster_names is not used); folder:
+    where a relative vehicle file is looked for first (the campaign file's).
+    """
     if not isinstance(data, Mapping):
         raise ValueError('campaign: the file must hold a mapping')
     unknown = set(data) - CONFIG_KEYS
     if unknown:
         raise ValueError(f'campaign: unknown keys {sorted(unknown)} (known: '
                          f'{sorted(CONFIG_KEYS)})')
+    vehicle = {}
+    if 'vehicle' in data:
+        from auv_fault_recovery.core.model import load_vehicle_config
+        path = _vehicle_file(data['vehicle'], folder)
+        model = load_vehicle_config(path)
+        thruster_names = model.thruster_names
+        vehicle = {'vehicle_file': str(path), 'vehicle_name': model.name,
+                   'vehicle_thrusters': tuple(model.thruster_names)}
     faults = []
     for item in _list(data, 'faults'):
         if not isinstance(item, Mapping) or set(item) - {'type', 'value', 'also'}:
@@ -351,7 +387,7 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple) -> CampaignConfi
         variants=variants, seeds=tuple(seeds),
         methods=None if methods is None else tuple(methods),
         common=tuple(sorted(common.items())),
-        description=str(data.get('description', '')))
+        description=str(data.get('description', '')), **vehicle)
 
 
 def load_campaign_config(path: str | Path, thruster_names: tuple) -> CampaignConfig:
@@ -364,7 +400,7 @@ def load_campaign_config(path: str | Path, thruster_names: tuple) -> CampaignCon
     except yaml.YAMLError as error:
         raise ValueError(f'{path}: not valid YAML: {error}') from None
     try:
-        return campaign_config_from_dict(data, thruster_names)
+        return campaign_config_from_dict(data, thruster_names, path.parent)
     except (TypeError, ValueError) as error:
         raise ValueError(f'{path}: {error}') from None
 
@@ -391,6 +427,8 @@ def expand(config: CampaignConfig, methods: tuple, thruster_names: tuple) -> lis
     """Return the campaign's scenarios in grid order (see the module docstring)."""
     if not methods:
         raise ValueError('campaign: no method to fly')
+    thruster_names = config.vehicle_thrusters or thruster_names
+    prefix = f'{config.vehicle_name}-' if config.vehicle_file else ''
     specs = []
     for fault, thruster, start, goal, condition, (variant, overrides), seed, method in \
             itertools.product(config.faults, config.thrusters, config.starts, config.goals,
@@ -406,13 +444,18 @@ def expand(config: CampaignConfig, methods: tuple, thruster_names: tuple) -> lis
         scenario = tuple(sorted(fields.items()))
         extra = ''.join(f'+{name}.{other.kind}' + (f'@{delay:g}' if delay > 0.0 else '')
                         for _, name, other, delay in fault.also)
-        readable = (f'{fault.kind}{"" if fault.kind in ("dead", "inverted") else fault.value}'
+        readable = (f'{prefix}{fault.kind}'
+                    f'{"" if fault.kind in ("dead", "inverted") else fault.value}'
                     f'-{thruster_names[thruster]}{extra}-{start}-{goal[0]:g},{goal[1]:g}'
                     f'-{condition.name}-{variant}-s{seed}-{method}')
+        # The vehicle enters the digest only when the campaign names one: the ids of the
+        # bundled vehicle's campaigns stay what they were.
+        defined = scenario + ((('vehicle', config.vehicle_name),) if prefix else ())
         specs.append(ScenarioSpec(
-            scenario_id=f'{readable}-{_digest(config.flight, method, scenario, overrides)}',
+            scenario_id=f'{readable}-{_digest(config.flight, method, defined, overrides)}',
             method=method, fault=fault, thruster=thruster,
             thruster_name=thruster_names[thruster], start=start, goal=goal,
             condition=condition, variant=variant, overrides=overrides, seed=seed,
-            scenario=scenario))
+            scenario=scenario, vehicle_file=config.vehicle_file,
+            vehicle_name=config.vehicle_name))
     return specs

@@ -41,7 +41,8 @@ from typing import Iterable
 SCENARIO_COLUMNS = (
     'scenario_id', 'scenario_class', 'method', 'seed', 'fault_type', 'fault_value', 'thruster',
     'thruster_name', 'start', 'goal_x', 'goal_y', 'condition', 'damping_scale', 'thrust_scale',
-    'current_north', 'current_east', 'command_noise_std', 'variant', 'overrides', 'faults')
+    'current_north', 'current_east', 'command_noise_std', 'variant', 'overrides', 'faults',
+    'vehicle')
 RESULT_COLUMNS = ('final_error_m', 'time_to_near_s', 'reached', 'feasible', 'replans',
                   'strategy', 'compute_s', 'error', 'held', 'holds_position',
                   'hold_max_error_m', 'end_speed_mps', 'cpu_s', 'budget', 'max_tilt_deg',

@@ -35,6 +35,7 @@ version (on a cluster: the same environment image).
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 import dataclasses
+import functools
 import importlib
 import inspect
 import json
@@ -145,6 +146,13 @@ def _plan_data(plan) -> dict:
     return PlanRecord.from_setup(setup, theta, predicted_final_error_m=predicted).as_dict()
 
 
+@functools.lru_cache(maxsize=8)
+def _vehicle(path: str):
+    """Return a vehicle file's model, loaded once per worker process."""
+    from auv_fault_recovery.core.model import load_vehicle_config
+    return load_vehicle_config(path)
+
+
 def run_task(task: dict, flight_path: str, record_plans: bool = False) -> dict:
     """
     Fly one scenario (on a worker) and return its result fields, plans and timing.
@@ -157,6 +165,8 @@ def run_task(task: dict, flight_path: str, record_plans: bool = False) -> dict:
         module, fly = import_flight(flight_path)
         scenario = module.FlightScenario(**task['scenario'])
         kwargs = {'record_plans': True} if record_plans else {}
+        if task.get('vehicle'):
+            kwargs['vehicle'] = _vehicle(task['vehicle'])
         result = fly(scenario, task['method'], dict(task['overrides']) or None, **kwargs)
         fields = result.as_row() if hasattr(result, 'as_row') else dataclasses.asdict(result)
         fields = dict(fields)
