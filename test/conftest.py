@@ -107,3 +107,34 @@ def start_node(tmp_path: Path) -> Iterator[Callable[..., subprocess.Popen]]:
 
     yield start
     stop_processes(procs, STOP_TIMEOUT_S)
+
+
+NODE_STARTUP_TIMEOUT_S = 30.0    # wall s for a node subprocess to appear on the graph
+
+
+@pytest.fixture
+def start_in_namespace(request, tmp_path: Path, probe) -> Iterator[Callable[..., Any]]:
+    """
+    Return run(node, own_clock=False, **params): a node subprocess in this test's namespace.
+
+    run waits until the node is on the graph (failing with its log otherwise) and returns its
+    node_process.NodeProcess; own_clock puts it on the clock of this namespace's mock vehicle
+    instead of the probe's /clock. Nodes still running at teardown are stopped.
+    """
+    from node_process import namespace_for, NodeProcess
+
+    started: list = []
+    namespace = namespace_for(request)
+
+    def run(node: str, own_clock: bool = False, **params: Any):
+        process = NodeProcess(node, namespace, tmp_path / f'{node}.log', params,
+                              own_clock=namespace if own_clock else None)
+        started.append(process)
+        assert probe.wait_for_node(process.name, NODE_STARTUP_TIMEOUT_S), (
+            f'{process.name} not up (exit {process.proc.poll()}):\n{process.log()}')
+        return process
+
+    yield run
+    for process in started:
+        if process.proc.poll() is None:
+            process.stop()

@@ -26,9 +26,7 @@ vehicle's clock on a loaded machine is the executors', not the detector's.
 """
 
 from collections.abc import Callable
-from collections.abc import Iterator
 import math
-from pathlib import Path
 import re
 import threading
 from typing import Any
@@ -37,7 +35,7 @@ from auv_fault_recovery import conversions
 from auv_fault_recovery.core.estimation import DetectorConfig
 from auv_fault_recovery.core.model import dynamics, FaultState, load_default_vehicle
 from auv_fault_recovery.core.sim import saturate, thruster_forces
-from node_process import get_parameter, namespace_for, NodeProcess, set_parameters
+from node_process import get_parameter, NodeProcess, set_parameters
 import numpy as np
 import pytest
 from repo_paths import REPO_ROOT
@@ -56,24 +54,11 @@ WAIT_S = 30.0               # wall-time bound of every wait on a condition
 
 
 @pytest.fixture
-def start(request, tmp_path: Path, probe) -> Iterator[Callable[..., NodeProcess]]:
-    """Return a function starting a node (default the monitor) in this test's namespace."""
-    started: list[NodeProcess] = []
-    namespace = namespace_for(request)
-
+def start(start_in_namespace) -> Callable[..., NodeProcess]:
+    """Return conftest's start_in_namespace with the monitor as the default node."""
     def run(node: str = NODE, own_clock: bool = False, **params: Any) -> NodeProcess:
-        # own_clock: on the clock of this namespace's mock vehicle, not the probe's /clock.
-        process = NodeProcess(node, namespace, tmp_path / f'{node}.log', params,
-                              own_clock=namespace if own_clock else None)
-        started.append(process)
-        assert probe.wait_for_node(process.name, STARTUP_TIMEOUT_S), (
-            f'{process.name} not up (exit {process.proc.poll()}):\n{process.log()}')
-        return process
-
-    yield run
-    for process in started:
-        if process.proc.poll() is None:
-            process.stop()
+        return start_in_namespace(node, own_clock, **params)
+    return run
 
 
 def smooth_commands(seed: int, low: float = 0.2) -> Callable[[float], np.ndarray]:

@@ -301,19 +301,31 @@ def test_thruster_state_is_one_stamped_sample_per_step(vehicle, probe) -> None:
     assert set(stamps) & {stamp_ns(m) for m in odometry.snapshot()}
 
 
-def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
+def settled(msgs, expected, count: int = 25) -> bool:
+    """Return whether the last `count` thrust feedbacks are all within 5 N of `expected`."""
+    recent = msgs[-count:]
+    return len(recent) == count and all(
+        np.all(np.abs(np.array(m.effort) - expected) < 5.0) for m in recent)
+
+
+def steady_thrust(vehicle, probe, setpoint: np.ndarray) -> tuple:
+    """
+    Start the node on noiseless commands, stream `setpoint`, wait for its healthy thrust.
+
+    Return (node, thruster_state inbox, the setpoint stream, the healthy thrust N).
+    """
     node = vehicle(command_noise_std=0.0, thrust_noise_std=1.0, setpoint_timeout_s=30.0)
-    feedback = commands = subscribe_thruster_state(probe, node)
-    setpoint = np.array([0.5, 0.5, 0.3, 0.3, 0.3])
+    feedback = subscribe_thruster_state(probe, node)
     stream = SetpointStream(probe, node, setpoint)
     healthy = VEHICLE.max_thrust * setpoint * np.abs(setpoint)
-
-    def settled(msgs, expected, count=25):
-        recent = msgs[-count:]
-        return len(recent) == count and all(
-            np.all(np.abs(np.array(m.effort) - expected) < 5.0) for m in recent)
-
     assert feedback.wait_for(lambda msgs: settled(msgs, healthy), WAIT_S)
+    return node, feedback, stream, healthy
+
+
+def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
+    setpoint = np.array([0.5, 0.5, 0.3, 0.3, 0.3])
+    node, feedback, stream, healthy = steady_thrust(vehicle, probe, setpoint)
+    commands = feedback
     results = set_parameters(probe, node, fault_thruster=1, fault_type='dead')
     assert all(r.successful for r in results), [r.reason for r in results]
     dead = healthy.copy()
@@ -360,18 +372,8 @@ def test_dead_thruster_injected_through_parameters(vehicle, probe) -> None:
 
 def test_fault_arrays_and_the_shorthand_break_several_thrusters(vehicle, probe) -> None:
     """The shorthand is one more fault beside the arrays; each starts at its own time."""
-    node = vehicle(command_noise_std=0.0, thrust_noise_std=1.0, setpoint_timeout_s=30.0)
-    feedback = subscribe_thruster_state(probe, node)
     setpoint = np.array([0.5, 0.5, 0.3, 0.3, 0.3])
-    stream = SetpointStream(probe, node, setpoint)
-    healthy = VEHICLE.max_thrust * setpoint * np.abs(setpoint)
-
-    def settled(msgs, expected, count=25):
-        recent = msgs[-count:]
-        return len(recent) == count and all(
-            np.all(np.abs(np.array(m.effort) - expected) < 5.0) for m in recent)
-
-    assert feedback.wait_for(lambda msgs: settled(msgs, healthy), WAIT_S)
+    node, feedback, stream, healthy = steady_thrust(vehicle, probe, setpoint)
     later = latest_sim_s(probe, node) + 3.0
     [result] = set_parameters(probe, node, atomically=True, fault_thruster=0,
                               fault_type='dead', fault_thrusters=['heave_bow', '4'],

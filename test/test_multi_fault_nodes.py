@@ -26,15 +26,12 @@ isolation by the stamp of the sample the monitor isolated it on (its log line).
 """
 
 from collections.abc import Callable
-from collections.abc import Iterator
 import math
-from pathlib import Path
 import re
-from typing import Any
 
 from auv_fault_recovery import conversions
 from auv_fault_recovery.core.model import FaultState, load_default_vehicle
-from node_process import get_parameter, namespace_for, NodeProcess, set_parameters
+from node_process import get_parameter, NodeProcess, set_parameters
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -52,23 +49,9 @@ ISOLATION_LOG = re.compile(r'thruster faults at ([0-9.]+) s: (.+)')
 
 
 @pytest.fixture
-def start(request, tmp_path: Path, probe) -> Iterator[Callable[..., NodeProcess]]:
-    """Return a function starting a node in this test's namespace (own_clock: the mock's)."""
-    started: list[NodeProcess] = []
-    namespace = namespace_for(request)
-
-    def run(node: str, own_clock: bool = False, **params: Any) -> NodeProcess:
-        process = NodeProcess(node, namespace, tmp_path / f'{node}.log', params,
-                              own_clock=namespace if own_clock else None)
-        started.append(process)
-        assert probe.wait_for_node(process.name, STARTUP_TIMEOUT_S), (
-            f'{process.name} not up (exit {process.proc.poll()}):\n{process.log()}')
-        return process
-
-    yield run
-    for process in started:
-        if process.proc.poll() is None:
-            process.stop()
+def start(start_in_namespace) -> Callable[..., NodeProcess]:
+    """Return conftest's start_in_namespace (run(node, own_clock=False, **params))."""
+    return start_in_namespace
 
 
 def latched_qos():
