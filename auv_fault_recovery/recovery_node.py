@@ -42,7 +42,6 @@ refuses an NMPC strategy when CasADi is not installed (it is optional: no rosdep
 """
 
 import contextlib
-import importlib.util
 import math
 import threading
 import time
@@ -54,8 +53,8 @@ from auv_fault_recovery.core.model import default_vehicle_config_path, dynamics,
     load_vehicle_config
 from auv_fault_recovery.core.planning import install_records, load_plan_library, plan_recovery
 from auv_fault_recovery.core.recovery import ActivePlan, check_parameters, choose_strategy, \
-    coerce_value, ExecutiveSettings, LogEvent, LogLevel, Mode, PARAMETERS, PlanAdopted, \
-    PlanRequest, RecoveryExecutive, run_request, StatusChanged, StrategyChoice
+    coerce_value, ExecutiveSettings, LogEvent, LogLevel, Mode, nmpc_installed, PARAMETERS, \
+    PlanAdopted, PlanRequest, RecoveryExecutive, run_request, StatusChanged, StrategyChoice
 from auv_fault_recovery.core.sim import CompiledStep, RolloutSetup
 from auv_fault_recovery.node_lifecycle import ManagedNode
 from auv_fault_recovery.node_main import spin_node
@@ -550,7 +549,7 @@ class RecoveryNode(ManagedNode):
 def _nmpc_unavailable(values: dict) -> str | None:
     """Return why an NMPC strategy cannot be flown here (CasADi missing), or None."""
     wants = values['strategy'] == StrategyChoice.MPC or values['portfolio_mpc']
-    if wants and importlib.util.find_spec('casadi') is None:
+    if wants and not nmpc_installed():
         return ('the NMPC peer (strategy mpc, portfolio_mpc) needs CasADi, which is not '
                 'installed: pip install casadi (no rosdep key; optional, see package.xml)')
     return None

@@ -104,14 +104,10 @@ def budgets_of(rows) -> dict:
     return {method: ' | '.join(texts) for method, texts in found.items()}
 
 
-def _p50(values) -> float:
+def _percentile(values, q: float) -> float:
+    """Return the q-th percentile of the finite values, NaN when there is none."""
     values = np.array([v for v in values if math.isfinite(v)])
-    return float(np.percentile(values, 50)) if values.size else math.nan
-
-
-def _p95(values) -> float:
-    values = np.array([v for v in values if math.isfinite(v)])
-    return float(np.percentile(values, 95)) if values.size else math.nan
+    return float(np.percentile(values, q)) if values.size else math.nan
 
 
 def method_summary(rows) -> dict:
@@ -140,11 +136,12 @@ def method_summary(rows) -> dict:
             'final_error_mean_m': float(errors.mean()) if errors.size else math.nan,
             'final_error_p50_m': float(np.percentile(errors, 50)) if errors.size else math.nan,
             'final_error_p95_m': float(np.percentile(errors, 95)) if errors.size else math.nan,
-            'compute_p50_s': _p50(as_float(row['compute_s']) for row in mine),
-            'cpu_p50_s': _p50(as_float(row.get('cpu_s', '')) for row in mine),
-            'max_tilt_deg_p95': _p95(as_float(row.get('max_tilt_deg') or 'nan') for row in mine),
-            'depth_error_m_p95': _p95(as_float(row.get('max_depth_error_m') or 'nan')
-                                      for row in mine),
+            'compute_p50_s': _percentile((as_float(row['compute_s']) for row in mine), 50),
+            'cpu_p50_s': _percentile((as_float(row.get('cpu_s', '')) for row in mine), 50),
+            'max_tilt_deg_p95': _percentile(
+                (as_float(row.get('max_tilt_deg', '')) for row in mine), 95),
+            'depth_error_m_p95': _percentile(
+                (as_float(row.get('max_depth_error_m', '')) for row in mine), 95),
             'budget': budgets.get(method, ''),
             'raised': sum(1 for row in rows if row['method'] == method and row['exception']),
             'infeasible': sum(1 for row in rows if row['method'] == method and

@@ -27,7 +27,7 @@ __getattr__, __dir__, __all__ = lazy_face(__name__, {
     'plans': ('PlanKind', 'ActivePlan', 'PlanRequest', 'predict_flight', 'predict_hold',
               'run_request', 'same_failed_thrusters'),
     'executive_settings': ('ExecutiveSettings', 'choose_strategy', 'select_top1',
-                           'SEARCH_FREE_STRATEGIES'),
+                           'SEARCH_FREE_STRATEGIES', 'nmpc_installed'),
     'executive': ('RecoveryExecutive', 'CURRENT_TRUST_STD'),
     'fallback': ('Fallback', 'unsteerable_reason'),
     'recovery_parameters': ('PARAMETERS', 'STRATEGIES', 'StrategyChoice', 'check_parameters',

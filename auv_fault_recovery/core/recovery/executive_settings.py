@@ -32,7 +32,6 @@ choose from.
 
 import dataclasses
 from dataclasses import dataclass
-import functools
 import importlib.util
 from typing import Callable
 
@@ -60,9 +59,13 @@ Planner = Callable[..., RecoveryPlan]
 """plan(setup, settings, cancel=, progress=, initial=) -> plan; planner.plan_recovery's form."""
 
 
-@functools.cache
 def nmpc_installed() -> bool:
-    """Return whether CasADi, which the NMPC peer needs, can be imported here."""
+    """
+    Return whether CasADi, which the NMPC peer needs, can be imported here.
+
+    Asked anew each time (once per plan request and parameter change; find_spec answers from
+    sys.modules once CasADi is loaded), so that a test can take CasADi away.
+    """
     return importlib.util.find_spec('casadi') is not None
 
 

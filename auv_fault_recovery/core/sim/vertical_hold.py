@@ -97,8 +97,8 @@ def vertical_hold_command(vehicle: VehicleConfig, faults: FaultState, thruster: 
                           state: np.ndarray, z_ref: float) -> float:
     """Return one thruster's vertical-hold command (0 for one outside the vertical group)."""
     row = vertical_gains(vehicle, faults)[thruster]
+    demands = vertical_demands(vehicle, state, z_ref)
     if not vehicle.attitude_hold.active:
         # The depth term alone, as the kernels and every release before issue #29 compute it.
-        depth = vehicle.depth_hold
-        return float(row[0] * (-depth.kp * (state[2] - z_ref) - depth.kd * state[9]))
-    return float(row @ vertical_demands(vehicle, state, z_ref))
+        return float(row[0] * demands[0])
+    return float(row @ demands)
