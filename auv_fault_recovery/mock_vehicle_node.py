@@ -143,8 +143,7 @@ def truth_model(vehicle: VehicleConfig, damping_scale: float,
         vehicle,
         linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
         quadratic_damping=tuple(d * damping_scale for d in vehicle.quadratic_damping),
-        thrusters=tuple(replace(t, max_thrust=t.max_thrust * thrust_scale)
-                        for t in vehicle.thrusters))
+        thrusters=tuple(t.with_thrust_scaled(thrust_scale) for t in vehicle.thrusters))
 
 
 class MockVehicleNode(ManagedNode):

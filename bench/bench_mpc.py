@@ -66,8 +66,7 @@ NOISE = 0.02
 
 def truth_vehicle(vehicle, scale: float):
     """Return the vehicle with damping and thrust scaled (bench_replan's model mismatch)."""
-    thrusters = tuple(dataclasses.replace(t, max_thrust=t.max_thrust * scale)
-                      for t in vehicle.thrusters)
+    thrusters = tuple(t.with_thrust_scaled(scale) for t in vehicle.thrusters)
     return dataclasses.replace(
         vehicle, quadratic_damping=tuple(d * scale for d in vehicle.quadratic_damping),
         linear_damping=tuple(d * scale for d in vehicle.linear_damping), thrusters=thrusters)

@@ -208,9 +208,28 @@ def velocity_step(vehicle, nu: np.ndarray, tau: np.ndarray, restoring: np.ndarra
     return np.linalg.solve(mass + dt * damping, rhs)
 
 
-def thrust_from_rotor_speed(rotor_speed: np.ndarray, max_thrust: np.ndarray) -> np.ndarray:
-    """Return thrust = max_thrust |s| s: the quadratic propeller law c_t |n| n, normalised."""
-    return max_thrust * np.abs(rotor_speed) * rotor_speed
+def thrust_from_rotor_speed(rotor_speed: np.ndarray, max_thrust: np.ndarray,
+                            reverse_thrust: np.ndarray | None = None) -> np.ndarray:
+    """
+    Return thrust = T |s| s: the quadratic propeller law c_t |n| n, normalised.
+
+    T is max_thrust for s >= 0 and reverse_thrust (default: max_thrust) for s < 0: a propeller
+    pushes less in reverse. Evaluated as T |s| s in that order, so that a symmetric thruster
+    gives the same bits as before the reverse limit existed.
+    """
+    if reverse_thrust is None:
+        return max_thrust * np.abs(rotor_speed) * rotor_speed
+    return np.where(rotor_speed >= 0.0, max_thrust, reverse_thrust) * np.abs(rotor_speed) * \
+        rotor_speed
+
+
+def command_for_thrust(thrust: np.ndarray, max_thrust: np.ndarray,
+                       reverse_thrust: np.ndarray | None = None) -> np.ndarray:
+    """Return the rotor speed s whose steady thrust is `thrust`: the inverse of the law above."""
+    thrust = np.asarray(thrust, dtype=float)
+    scale = max_thrust if reverse_thrust is None else np.where(thrust >= 0.0, max_thrust,
+                                                               reverse_thrust)
+    return np.sign(thrust) * np.sqrt(np.abs(thrust) / scale)
 
 
 def rotor_lag_gain(dt: float, time_constant: float) -> float:

@@ -133,8 +133,7 @@ def perturbed_vehicle(vehicle: VehicleConfig, damping_scale: float = 1.0,
         linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
         quadratic_damping=tuple(d * damping_scale for d in vehicle.quadratic_damping),
         added_mass=tuple(a * added_mass_scale for a in vehicle.added_mass),
-        thrusters=tuple(replace(t, max_thrust=t.max_thrust * thrust_scale)
-                        for t in vehicle.thrusters))
+        thrusters=tuple(t.with_thrust_scaled(thrust_scale) for t in vehicle.thrusters))
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@
 
 """Vehicle description: rigid body, hydrodynamics and thruster layout, loaded from YAML."""
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 import math
 from pathlib import Path
@@ -69,8 +69,11 @@ class ThrusterSpec:
     direction: tuple       # unit vector, body frame: a positive command pushes this way
     command_min: float     # normalised command limits (the driver saturates here)
     command_max: float
-    max_thrust: float      # N at a normalised rotor speed of 1
+    max_thrust: float      # N at a normalised rotor speed of +1 (forward)
     group: str             # 'horizontal' (policy-driven) or 'vertical' (depth hold)
+    # N at a rotor speed of -1; None: the same as max_thrust. A propeller pushes less in
+    # reverse (a T200 at 16 V: 51.5 N forward, 40.2 N reverse), so the two may differ.
+    reverse_thrust: float | None = None
 
     def __post_init__(self) -> None:
         """Validate the fields; raise ValueError naming the first bad one."""
@@ -89,9 +92,17 @@ class ThrusterSpec:
                 f'{prefix}.command_limits: need -1 <= min <= 0 <= max <= 1 and min < max, got '
                 f'[{self.command_min}, {self.command_max}]')
         _number(self.max_thrust, f'{prefix}.max_thrust', strictly_positive=True)
+        if self.reverse_thrust is None:
+            object.__setattr__(self, 'reverse_thrust', float(self.max_thrust))
+        _number(self.reverse_thrust, f'{prefix}.reverse_thrust', strictly_positive=True)
         if self.group not in THRUSTER_GROUPS:
             raise ValueError(f'{prefix}.group: must be one of {THRUSTER_GROUPS}, got '
                              f'{self.group!r}')
+
+    def with_thrust_scaled(self, factor: float) -> 'ThrusterSpec':
+        """Return this thruster with both thrust limits times `factor` (a weaker rotor)."""
+        return replace(self, max_thrust=self.max_thrust * factor,
+                       reverse_thrust=self.reverse_thrust * factor)
 
 
 @dataclass(frozen=True)
@@ -156,10 +167,16 @@ class VehicleConfig:
     depth_hold: DepthHold = field(default_factory=DepthHold)
     gravity: float = 9.81            # m/s^2
     attitude_hold: AttitudeHold = field(default_factory=AttitudeHold)
+    # Standard deviation (N) of the thrust feedback of one thruster (its ESC's estimate or a
+    # load cell): what the fault monitor's thresholds scale with and what the mock vehicle
+    # adds; None: unknown, the nodes' parameters decide.
+    thrust_feedback_noise_std: float | None = None
 
     def __post_init__(self) -> None:
         """Validate the fields; raise ValueError naming the first bad one."""
         _number(self.mass, 'mass', strictly_positive=True)
+        if self.thrust_feedback_noise_std is not None:
+            _number(self.thrust_feedback_noise_std, 'thrust_feedback_noise_std', minimum=0.0)
         _number(self.buoyancy, 'buoyancy', minimum=0.0)
         _number(self.gravity, 'gravity', strictly_positive=True)
         for name, length in (('center_of_gravity', 3), ('center_of_buoyancy', 3)):
@@ -235,8 +252,18 @@ class VehicleConfig:
 
     @cached_property
     def max_thrust(self) -> np.ndarray:
-        """Return each thruster's thrust at full rotor speed, N."""
+        """Return each thruster's thrust at full forward rotor speed (+1), N."""
         return _read_only(np.array([t.max_thrust for t in self.thrusters], dtype=float))
+
+    @cached_property
+    def reverse_thrust(self) -> np.ndarray:
+        """Return each thruster's thrust magnitude at full reverse rotor speed (-1), N."""
+        return _read_only(np.array([t.reverse_thrust for t in self.thrusters], dtype=float))
+
+    @cached_property
+    def symmetric_thrust(self) -> bool:
+        """Return whether every thruster pushes as hard in reverse as forward."""
+        return bool(np.array_equal(self.max_thrust, self.reverse_thrust))
 
     @cached_property
     def command_min(self) -> np.ndarray:
@@ -259,9 +286,9 @@ def _thruster_from_dict(data: Any, index: int) -> ThrusterSpec:
     where = f'thrusters[{index}]'
     if not isinstance(data, Mapping):
         raise ValueError(f'{where}: expected a mapping, got {data!r}')
-    known = {'name', 'position', 'direction', 'command_limits', 'max_thrust', 'group'}
-    _reject_unknown(data, known, where)
-    for key in known:
+    required = {'name', 'position', 'direction', 'command_limits', 'max_thrust', 'group'}
+    _reject_unknown(data, required | {'reverse_thrust'}, where)
+    for key in sorted(required):
         if key not in data:
             raise ValueError(f'{where}.{key}: missing')
     limits = _vector(data['command_limits'], 2, f'{where}.command_limits')
@@ -273,7 +300,9 @@ def _thruster_from_dict(data: Any, index: int) -> ThrusterSpec:
             command_min=limits[0], command_max=limits[1],
             max_thrust=_number(data['max_thrust'], f'{where}.max_thrust',
                                strictly_positive=True),
-            group=str(data['group']))
+            group=str(data['group']),
+            reverse_thrust=None if data.get('reverse_thrust') is None else _number(
+                data['reverse_thrust'], f'{where}.reverse_thrust', strictly_positive=True))
     except ValueError as error:
         raise ValueError(f'{where}: {error}') from None
 
@@ -291,8 +320,8 @@ def vehicle_config_from_dict(data: Mapping[str, Any]) -> VehicleConfig:
     required = ('name', 'mass', 'buoyancy', 'center_of_gravity', 'center_of_buoyancy', 'inertia',
                 'added_mass', 'linear_damping', 'quadratic_damping', 'thruster_time_constant',
                 'thrusters')
-    _reject_unknown(data, set(required) | {'depth_hold', 'gravity', 'attitude_hold'},
-                    'vehicle config')
+    _reject_unknown(data, set(required) | {'depth_hold', 'gravity', 'attitude_hold',
+                                           'thrust_feedback_noise_std'}, 'vehicle config')
     for key in required:
         if key not in data:
             raise ValueError(f'{key}: missing')
@@ -326,7 +355,9 @@ def vehicle_config_from_dict(data: Mapping[str, Any]) -> VehicleConfig:
         gravity=_number(data.get('gravity', 9.81), 'gravity', strictly_positive=True),
         attitude_hold=AttitudeHold(**{
             name: _number(value, f'attitude_hold.{name}', minimum=0.0)
-            for name, value in attitude.items()}))
+            for name, value in attitude.items()}),
+        thrust_feedback_noise_std=None if data.get('thrust_feedback_noise_std') is None else
+        _number(data['thrust_feedback_noise_std'], 'thrust_feedback_noise_std', minimum=0.0))
 
 
 def load_vehicle_config(path: str | Path) -> VehicleConfig:
