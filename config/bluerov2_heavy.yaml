@@ -76,10 +76,11 @@ attitude_hold:
   kp_pitch: 2.0                       # 1/rad
   kd_pitch: 0.5                       # s/rad
 
-# Thrust is max_thrust * |s| s for a normalised rotor speed s in [-1, 1]. [BR] T200 at 16 V:
-# about 51.5 N (5.25 kgf) forward and 40.2 N (4.1 kgf) reverse. The schema has one symmetric
-# limit: we take the smaller, 40.2 N, for both directions (asymmetric limits are issue #29,
-# item 3).
+# Thrust is T |s| s for a normalised rotor speed s in [-1, 1], T = max_thrust for s >= 0 and
+# reverse_thrust for s < 0. [BR] T200 at 16 V: about 51.5 N (5.25 kgf) forward and 40.2 N
+# (4.1 kgf) reverse. approx.: the T200's measured curve is not exactly quadratic (it has a
+# dead band of about +-25 us around 1500 us); the quadratic law through the two end points is
+# our model of it.
 # Positions [vB]: horizontals at (+-0.156, +-0.111, 0.085) m and verticals at
 # (+-0.120, +-0.218, 0.0) m from the CoG, [Wu]'s lever arms; shifted here by +0.01 m in z to
 # our origin at the CoB. Directions [AS]: a horizontal motor's forward / lateral factors give
@@ -93,47 +94,55 @@ thrusters:
     position: [0.156, 0.111, 0.095]     # m [vB] (+0.01 m to the CoB)
     direction: [-0.7071067811865476, 0.7071067811865476, 0.0]   # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR] reverse thrust at 16 V
+    max_thrust: 51.5                    # N [BR] forward thrust at 16 V
+    reverse_thrust: 40.2                # N [BR] reverse thrust at 16 V
     group: horizontal
   - name: h_front_port                 # ArduSub motor 2: forward -1, lateral -1, yaw -1
     position: [0.156, -0.111, 0.095]    # m [vB]
     direction: [-0.7071067811865476, -0.7071067811865476, 0.0]  # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: horizontal
   - name: h_rear_starboard             # ArduSub motor 3: forward +1, lateral +1, yaw -1
     position: [-0.156, 0.111, 0.095]    # m [vB]
     direction: [0.7071067811865476, 0.7071067811865476, 0.0]    # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: horizontal
   - name: h_rear_port                  # ArduSub motor 4: forward +1, lateral -1, yaw +1
     position: [-0.156, -0.111, 0.095]   # m [vB]
     direction: [0.7071067811865476, -0.7071067811865476, 0.0]   # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: horizontal
   - name: v_front_starboard            # ArduSub motor 5: throttle -1, roll +1, pitch -1
     position: [0.120, 0.218, 0.01]      # m [vB] (+0.01 m to the CoB)
     direction: [0.0, 0.0, 1.0]          # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: vertical
   - name: v_front_port                 # ArduSub motor 6: throttle -1, roll -1, pitch -1
     position: [0.120, -0.218, 0.01]     # m [vB]
     direction: [0.0, 0.0, 1.0]          # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: vertical
   - name: v_rear_starboard             # ArduSub motor 7: throttle -1, roll +1, pitch +1
     position: [-0.120, 0.218, 0.01]     # m [vB]
     direction: [0.0, 0.0, 1.0]          # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: vertical
   - name: v_rear_port                  # ArduSub motor 8: throttle -1, roll -1, pitch +1
     position: [-0.120, -0.218, 0.01]    # m [vB]
     direction: [0.0, 0.0, 1.0]          # [AS]
     command_limits: [-1.0, 1.0]
-    max_thrust: 40.2                    # N [BR]
+    max_thrust: 51.5                    # N [BR]
+    reverse_thrust: 40.2                # N [BR]
     group: vertical

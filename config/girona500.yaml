@@ -41,7 +41,10 @@ depth_hold:
 # Thrust is max_thrust * |s| s for a normalised rotor speed s in [-1, 1]: the quadratic law
 # c_t |n| n of [UWSim] (c_t = 6.835e-5, n = 1500 rpm * command, 154 N at full command),
 # rescaled to [COLA2]'s force limits of about +90 / -100 N: we take the smaller, 90 N, for both
-# directions ([Stonefish] quotes about 140 N static thrust; 154 N would give 1.4 m/s).
+# directions ([Stonefish] quotes about 140 N static thrust; 154 N would give 1.4 m/s). A
+# thruster may state `reverse_thrust` (N at s = -1; default: its max_thrust, as here): the
+# 10 % more of [COLA2]'s reverse limit is left out, so that this file's results stay those of
+# the paper's symmetric model.
 # Positions are [Stonefish]'s (the real vehicle's geometry) rather than UWSim's idealised
 # lever arms (dh = 0.4 m, dv = 0.35 m). Command limits as in the paper (Sec. V): surge and heave
 # [-1, 1], sway [-0.5, 0.5].

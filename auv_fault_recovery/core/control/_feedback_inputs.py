@@ -56,6 +56,7 @@ class LawConstants(NamedTuple):
     force_lo: np.ndarray        # (m,) thrust limits of the columns
     force_hi: np.ndarray
     column_thrust: np.ndarray   # (m,) max thrust of the columns
+    column_reverse_thrust: np.ndarray   # (m,) their thrust at full reverse
     column_lo: np.ndarray       # (m,) command limits of the columns
     column_hi: np.ndarray
     vertical: np.ndarray        # controllable vertical thrusters (the depth hold)
@@ -84,6 +85,7 @@ class ModelConstants(NamedTuple):
     stuck: np.ndarray
     stuck_value: np.ndarray
     thrust_gain: np.ndarray
+    reverse_gain: np.ndarray
     lag: float
     allocation_t: np.ndarray
     m_rb: np.ndarray
@@ -154,6 +156,7 @@ def _law_constants(alloc: PlanarAllocation, g: 'FeedbackGains') -> LawConstants:
         force_lo=np.asarray(alloc.force_min, dtype=float),
         force_hi=np.asarray(alloc.force_max, dtype=float),
         column_thrust=np.asarray(alloc.max_thrust, dtype=float),
+        column_reverse_thrust=np.asarray(alloc.reverse_thrust, dtype=float),
         column_lo=np.asarray(alloc.command_min, dtype=float),
         column_hi=np.asarray(alloc.command_max, dtype=float),
         vertical=np.array(alloc.vertical, dtype=np.int64),
@@ -195,7 +198,8 @@ def plan_rows(constants: LawConstants, spec: 'FeedbackSpec', n_runs: int) -> tup
     rows = np.stack([states[..., 0], states[..., 1], velocity[..., 0], velocity[..., 1],
                      c / norm, s / norm, states[..., 12]], axis=1)      # (P, 7, K)
     command = np.clip(feed[..., columns], constants.column_lo, constants.column_hi)
-    thrust = constants.column_thrust * np.abs(command) * command              # (P, K, m)
+    thrust = np.where(command >= 0.0, constants.column_thrust,
+                      constants.column_reverse_thrust) * np.abs(command) * command  # (P, K, m)
     # Plans last and contiguous, as the kernel wants them. One plan for every run (P = 1) stays
     # one: the kernel spreads each step over the runs (a copy of (K, 7, S) would be 5 MB).
     rows = rows.transpose(2, 1, 0)

@@ -225,8 +225,8 @@ def _tracking_demands(mode, gains, planar, ref, px, py, qw, qx, qy, qz, u, v, w,
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
 def _allocate(mode, columns, position_map, along_map, heading_map, force_lo, force_hi,
-              max_thrust, command_lo, command_hi, base, dem_x, dem_y, dem_n, first, second,
-              scale, commands):
+              max_thrust, reverse_thrust, command_lo, command_hi, base, dem_x, dem_y, dem_n,
+              first, second, scale, commands):
     """
     Turn demands into the columns' commands: priority scaling (allocation.PlanarAllocation).
 
@@ -260,12 +260,14 @@ def _allocate(mode, columns, position_map, along_map, heading_map, force_lo, for
     _priority_stage(force_lo, force_hi, base, second, scale)
     for j in range(m):
         t = max_thrust[j]
+        t_reverse = reverse_thrust[j]
         lo = command_lo[j]
         hi = command_hi[j]
         column = columns[j]
         for s in range(n_runs):
             f = base[j, s]
-            c = math.copysign(math.sqrt(abs(f) / t), f) if f != 0.0 else 0.0
+            c = math.copysign(math.sqrt(abs(f) / (t if f >= 0.0 else t_reverse)), f) \
+                if f != 0.0 else 0.0
             commands[column, s] = min(max(c, lo), hi)
 
 
@@ -320,6 +322,7 @@ def _build_feedback(passes_digest: int):
         columns, position_map, along_map, heading_map = law.columns, law.position_map, \
             law.along_map, law.heading_map
         force_lo, force_hi, column_thrust = law.force_lo, law.force_hi, law.column_thrust
+        column_reverse_thrust = law.column_reverse_thrust
         column_lo, column_hi, vertical = law.column_lo, law.column_hi, law.vertical
         kind, z_ref, plan_dt = task.kind, task.z_ref, task.plan_dt
         goal_x, goal_y, hold_x, hold_y = task.goal_x, task.goal_y, task.hold_x, task.hold_y
@@ -328,6 +331,7 @@ def _build_feedback(passes_digest: int):
             model.command_hi
         stuck, stuck_value, thrust_gain, lag = model.stuck, model.stuck_value, \
             model.thrust_gain, model.lag
+        reverse_gain = model.reverse_gain
         allocation_t, m_rb, added_mass = model.allocation_t, model.m_rb, model.added_mass
         lin, quad, net_weight, moment_arm = model.lin, model.quad, model.net_weight, \
             model.moment_arm
@@ -430,12 +434,12 @@ def _build_feedback(passes_digest: int):
                                              px, py, qw, qx, qy, qz, u, v, r, hc, hs, held,
                                              held_c, held_s, dem_x, dem_n)
                 _allocate(mode, columns, position_map, along_map, heading_map, force_lo,
-                          force_hi, column_thrust, column_lo, column_hi, base, dem_x, dem_y,
-                          dem_n, first, second, scale, commands)
+                          force_hi, column_thrust, column_reverse_thrust, column_lo, column_hi,
+                          base, dem_x, dem_y, dem_n, first, second, scale, commands)
             elif index < plan_steps:
                 _allocate(mode, columns, position_map, along_map, heading_map, force_lo,
-                          force_hi, column_thrust, column_lo, column_hi, base, dem_x, dem_y,
-                          dem_n, first, second, scale, commands)
+                          force_hi, column_thrust, column_reverse_thrust, column_lo, column_hi,
+                          base, dem_x, dem_y, dem_n, first, second, scale, commands)
             for i in range(vertical.shape[0]):
                 j = vertical[i]
                 vertical_hold_pass(j, vertical_gain, kp, kd, attitude_gain, attitude, z_ref, pz,
@@ -447,8 +451,8 @@ def _build_feedback(passes_digest: int):
                 noise_pass(noise, k, commands)
             for j in range(n_thrusters):
                 thruster_pass(commands, j, command_lo[j], command_hi[j], stuck[j],
-                              stuck_value[j], thrust_gain[j], thrust_scale, lag, allocation_t,
-                              rotors, thrust, tau)
+                              stuck_value[j], thrust_gain[j], reverse_gain[j], thrust_scale, lag,
+                              allocation_t, rotors, thrust, tau)
                 if record:
                     for s in range(n_runs):
                         recorded_commands[s, k, j] = commands[j, s]

@@ -19,15 +19,15 @@ The planar allocation of a vehicle with known faults: what its thrusters left ca
 PlanarAllocation decides, by the rank of the (X, Y) rows, which planar demands the
 controllable thrusters meet, and how (AllocationMode).
 
-The variable of thruster j is its healthy-equivalent
-thrust phi_j = max_thrust_j |c_j| c_j; its column in the planar rows (X, Y, N) of B is scaled by
-its known thrust gain (efficiency, negative where inverted), so partial and inverted thrusters
-are used with their gain. A stuck thruster's steady thrust (its stuck command through the thrust
-law) is a known wrench w_s, subtracted from every demand. Why not least squares over (X, Y, N):
-with surge_port dead the remaining surge and sway thrusters cannot give position and heading
-together (rank 2), and a least-squares compromise across newtons and newton-metres traded the
-surge demand against the yaw demand into almost no thrust; the old re-allocation parked 1.9 to
-9.9 m off the goal from rest (issues #10, #16). Instead, by the rank of the (X, Y) rows:
+The variable of thruster j is its healthy-equivalent thrust phi_j = T_j |c_j| c_j (T_j its
+max_thrust for c_j >= 0, its reverse_thrust below); its column in the planar rows (X, Y, N) of B is
+scaled by its known thrust gain (efficiency, negative where inverted), so partial and inverted
+thrusters are used with their gain. A stuck thruster's steady thrust (its stuck command through the
+thrust law) is a known wrench w_s, subtracted from every demand. Why not least squares over (X, Y,
+N): with surge_port dead the remaining surge and sway thrusters cannot give position and heading
+together (rank 2), and a least-squares compromise across newtons and newton-metres traded the surge
+demand against the yaw demand into almost no thrust; the old re-allocation parked 1.9 to 9.9 m off
+the goal from rest (issues #10, #16). Instead, by the rank of the (X, Y) rows:
   - FULL (rank 2: body X and Y both reachable): position first. phi = K_xy tau_xy + k_N
     tau_N with K_xy = (I - k_N A_N) A_xy^+ and k_N = (A_N P)^+, P = I - A_xy^+ A_xy: the yaw
     demand acts only in the null space of the position rows. Where that null space cannot turn
@@ -101,8 +101,10 @@ class PlanarAllocation:
         allocation = planar[:, columns] * gain[columns]
         self.allocation = allocation
         stuck = faults.stuck_mask()
+        self._reverse = None if vehicle.symmetric_thrust else vehicle.reverse_thrust[columns]
         stuck_thrust = np.where(stuck, gain * dynamics.thrust_from_rotor_speed(
-            np.nan_to_num(faults.stuck_values()), vehicle.max_thrust), 0.0)
+            np.nan_to_num(faults.stuck_values()), vehicle.max_thrust,
+            None if vehicle.symmetric_thrust else vehicle.reverse_thrust), 0.0)
         self.stuck_wrench = planar @ stuck_thrust
         m = len(columns)
         self.position_map = np.zeros((m, 2))
@@ -143,10 +145,11 @@ class PlanarAllocation:
             self.mode = AllocationMode.NONE
         max_thrust = vehicle.max_thrust[columns]
         self.max_thrust = max_thrust
+        self.reverse_thrust = vehicle.reverse_thrust[columns]
         self.command_min = vehicle.command_min[columns]
         self.command_max = vehicle.command_max[columns]
-        # Thrust limits of each column at its command limits (phi = max_thrust |c| c).
-        self.force_min = -max_thrust * self.command_min ** 2 * (self.command_min < 0.0)
+        # Thrust limits of each column at its command limits (phi = T |c| c).
+        self.force_min = -self.reverse_thrust * self.command_min ** 2 * (self.command_min < 0.0)
         self.force_max = max_thrust * self.command_max ** 2 * (self.command_max > 0.0)
         mass = np.diag(vehicle.mass_matrix)
         self.mass = mass[list(PLANAR_AXES)]
@@ -202,13 +205,13 @@ class PlanarAllocation:
 
     def commands(self, thrust: np.ndarray) -> np.ndarray:
         """Return the commands of the columns that give healthy-equivalent thrusts phi."""
-        command = np.sign(thrust) * np.sqrt(np.abs(thrust) / self.max_thrust)
+        command = dynamics.command_for_thrust(thrust, self.max_thrust, self._reverse)
         return np.clip(command, self.command_min, self.command_max)
 
     def thrust(self, command: np.ndarray) -> np.ndarray:
         """Return the healthy-equivalent thrusts phi of the columns' commands (clipped)."""
         command = np.clip(command, self.command_min, self.command_max)
-        return self.max_thrust * np.abs(command) * command
+        return dynamics.thrust_from_rotor_speed(command, self.max_thrust, self._reverse)
 
 
 def _fit(base: np.ndarray, step: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:

@@ -136,8 +136,19 @@ class ReducedModel:
         self.control_size = len(self.driven)
         self.command_min = np.array(vehicle.command_min)[list(self.driven)]
         self.command_max = np.array(vehicle.command_max)[list(self.driven)]
-        self._allocation = planar[:, list(self.modelled)] * \
-            (gain * vehicle.max_thrust)[list(self.modelled)]
+        # Thrust T |s| s with T = F (s >= 0) or R (s < 0) is, exactly, a s|s| + b s^2 with
+        # a = (F + R) / 2, b = (F - R) / 2: smooth (C1) for IPOPT where a switch on the sign
+        # would not be. A symmetric vehicle has b = 0, and its graph is the one before the
+        # reverse limit existed.
+        modelled = list(self.modelled)
+        if vehicle.symmetric_thrust:
+            self._allocation = planar[:, modelled] * (gain * vehicle.max_thrust)[modelled]
+            self._allocation_even = None
+        else:
+            forward, reverse = vehicle.max_thrust, vehicle.reverse_thrust
+            self._allocation = planar[:, modelled] * (gain * 0.5 * (forward + reverse))[modelled]
+            self._allocation_even = planar[:, modelled] * \
+                (gain * 0.5 * (forward - reverse))[modelled]
         mass = np.asarray(vehicle.mass_matrix)
         rigid = np.asarray(vehicle.rigid_body_mass_matrix)
         added = np.asarray(vehicle.added_mass_matrix)
@@ -171,6 +182,9 @@ class ReducedModel:
         thrust = [fabs(s) * s for s in rotors]
         tau = [sum(self._allocation[a, j] * thrust[j] for j in range(len(thrust)))
                for a in range(3)]
+        if self._allocation_even is not None:
+            tau = [tau[a] + sum(self._allocation_even[a, j] * rotors[j] * rotors[j]
+                                for j in range(len(rotors))) for a in range(3)]
         u_c = cos(psi) * current_ned[0] + sin(psi) * current_ned[1]
         v_c = -sin(psi) * current_ned[0] + cos(psi) * current_ned[1]
         u_r, v_r = u - u_c, v - v_c

@@ -129,8 +129,10 @@ class NominalController:
             np.zeros((0, len(self._axes)))
 
         max_thrust = vehicle.max_thrust
-        # Force limits of each thruster at its command limits (f = max_thrust |c| c).
-        self._force_min = -max_thrust * vehicle.command_min ** 2
+        self._reverse = None if vehicle.symmetric_thrust else vehicle.reverse_thrust
+        # Force limits of each thruster at its command limits (f = T |c| c, T the forward or
+        # the reverse thrust).
+        self._force_min = -vehicle.reverse_thrust * vehicle.command_min ** 2
         self._force_max = max_thrust * vehicle.command_max ** 2
         mass = np.diag(vehicle.mass_matrix)
         self._mass = mass[list(self._axes)]
@@ -257,7 +259,7 @@ class NominalController:
         forces = np.zeros(self.vehicle.thruster_count)
         forces[self._columns] = self._pinv @ np.where(self._reachable, wrench, 0.0)
         forces = np.clip(forces, self._force_min, self._force_max)
-        command = np.sign(forces) * np.sqrt(np.abs(forces) / self.vehicle.max_thrust)
+        command = dynamics.command_for_thrust(forces, self.vehicle.max_thrust, self._reverse)
         command = np.clip(command, self.vehicle.command_min, self.vehicle.command_max)
         return np.where(self.usable_mask, command, 0.0)
 

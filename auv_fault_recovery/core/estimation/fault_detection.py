@@ -17,20 +17,32 @@ Thruster fault detection and isolation: commanded against measured thrust, per t
 
 Each sample (t_k, c_k, f_k) carries the commands c_k (normalised, after saturation) applied over
 (t_{k-1}, t_k] and the thrusts f_k (N) measured at t_k, the order of a simulation step. Per
-thruster, with thrusts normalised by the thruster's max thrust F (PX4's motor-failure detector
-compares ESC current with the current the throttle should draw in the same spirit,
+thruster, with thrusts normalised by the thruster's max (forward) thrust F (PX4's motor-failure
+detector compares ESC current with the current the throttle should draw in the same spirit,
 shared/REFERENCE.md):
 
   1. prediction of the healthy rotor with the core's model: s_k = s_{k-1} + g (c_k - s_{k-1}),
-     g = 1 - exp(-dt / tau) (dynamics.rotor_lag_gain), expected thrust e_k = |s_k| s_k;
+     g = 1 - exp(-dt / tau) (dynamics.rotor_lag_gain), expected thrust e_k = |s_k| s_k, times
+     R / F for s_k < 0 (R the reverse thrust: a propeller pushes less in reverse);
   2. the expected and measured (m_k = f_k / F) thrusts are low-passed (first order, time constant
      `filter_time_constant_s`, exact for any dt); the filtered residual is r = m_bar - e_bar;
-  3. guard: evidence is updated only while max(|e_bar|, |m_bar|) >= `guard` (commanded enough,
-     or producing thrust nobody asked for); otherwise it is held, neither grown nor reset;
-  4. test: |r| > `residual_threshold` + `relative_threshold` |e_bar| + `timing_tolerance_s`
+  3. guard: evidence is updated only while max(|e_bar|, |m_bar|) >= q `guard` (commanded
+     enough, or producing thrust nobody asked for); otherwise it is held, neither grown nor
+     reset;
+  4. test: |r| > q `residual_threshold` + `relative_threshold` |e_bar| + `timing_tolerance_s`
      |de/dt|_bar. The absolute part sees a dead thruster at low command; the relative part
      tolerates thrust-model mismatch, which grows with the thrust; the last tolerates commands
-     and feedback paired a sample off in time (a residual of about delta |de/dt|);
+     and feedback paired a sample off in time (a residual of about delta |de/dt|). The noise
+     factor q = max(1, `noise_sigmas` sigma_f / `residual_threshold`) keeps the absolute part
+     at least `noise_sigmas` standard deviations sigma_f of the filtered feedback noise, and
+     the guard the same 1.5 times above it: sigma_f = (sigma / F) sqrt(v), sigma the
+     thrust-feedback noise (N; `thrust_feedback_noise_std`, else the vehicle file's, else
+     DEFAULT_THRUST_FEEDBACK_NOISE_STD) and v the filter's variance gain for white noise,
+     v_k = (1 - g)^2 v_{k-1} + g^2 (1 at a restart; g/(2 - g) = 0.0997 at 50 Hz and 0.1 s).
+     The fractions were tuned on the Girona 500 (1 N on 90 N: sigma_f = 0.0035, 0.02 is 5.7
+     sigma_f, q = 1); with the same 1 N on a T200's 40.2 N, 0.02 would be 2.5 sigma_f and the
+     guard 3.8, so noise alone would open the guard and cross the threshold (peak
+     |r| / threshold 1.00 in bench_fdi's nominal flight): there q = 1.96;
   5. persistence: a thruster is isolated (faulty) once the test has failed for `persistence_s`
      of guarded time; one that passes the test before that is healthy again;
   6. estimation, from the raw samples since the test first failed (exponential forgetting with
@@ -71,6 +83,10 @@ from typing import Sequence
 from auv_fault_recovery.core.model import dynamics, FaultState, VehicleConfig
 import numpy as np
 
+# N: the thrust-feedback noise when neither the parameter nor the vehicle file states one; the
+# mock vehicle's thrust_noise_std default, on which the fractions were tuned.
+DEFAULT_THRUST_FEEDBACK_NOISE_STD = 1.0
+
 STATE_HEALTHY = 'healthy'
 STATE_SUSPECT = 'suspect'
 STATE_FAULTY = 'faulty'
@@ -78,8 +94,9 @@ STATE_CLEARING = 'clearing'
 DETECTOR_STATES = (STATE_HEALTHY, STATE_SUSPECT, STATE_FAULTY, STATE_CLEARING)
 
 _NOISE_FLOOR = 1e-3   # normalised thrust; keeps the BIC penalty > 0 on noise-free data
-# A measured thrust beyond this many times the thruster's max thrust is no measurement: one such
-# sample would hold the low-passed residual over any threshold for many time constants.
+# A measured thrust beyond this many times the thruster's larger limit (forward or reverse) is
+# no measurement: one such sample would hold the low-passed residual over any threshold for many
+# time constants.
 PLAUSIBLE_THRUST_FACTOR = 2.0
 # A published fault kind gives way to another only when the other's BIC is better by this
 # many noise variances: "very strong" evidence on Kass and Raftery's scale (JASA 1995).
@@ -124,6 +141,12 @@ CONFIG_RANGES = {
                          'fault; a partial or inverted efficiency below it is reported dead'),
     'stuck_update_tolerance': (0.0, 1.0, 'change of an estimated stuck command that republishes '
                                'a stuck fault'),
+    'thrust_feedback_noise_std': (-1.0, 1000.0, 'standard deviation of the thrust feedback, N; '
+                                  'negative: the vehicle file\'s, else '
+                                  f'{DEFAULT_THRUST_FEEDBACK_NOISE_STD:g} N'),
+    'noise_sigmas': (0.0, 20.0, 'the absolute threshold is at least this many standard '
+                     'deviations of the filtered feedback noise (the guard 1.5 times more); 0: '
+                     'no noise floor'),
 }
 
 
@@ -132,6 +155,10 @@ class DetectorConfig:
     """
     Tuning of the detector; every threshold is a fraction of the thruster's max thrust.
 
+    The absolute threshold and the guard are raised on a thruster whose filtered feedback noise
+    is more than residual_threshold / noise_sigmas of its max thrust (step 4 of the module
+    docstring): the same defaults hold on a 40 N and a 90 N thruster. thrust_feedback_noise_std
+    is in N, negative for "the vehicle file's, else DEFAULT_THRUST_FEEDBACK_NOISE_STD".
     The defaults are tuned with bench/bench_fdi.py (50 Hz samples, 1 N feedback noise, command
     noise 0.02) and repeated, with their reasons, in config/fault_monitor.yaml.
     """
@@ -149,6 +176,8 @@ class DetectorConfig:
     estimation_window_s: float = 2.0
     update_tolerance: float = 0.1
     stuck_update_tolerance: float = 0.005
+    thrust_feedback_noise_std: float = -1.0
+    noise_sigmas: float = 5.0
 
     def __post_init__(self) -> None:
         """Check every field is a finite number in its range; raise ValueError otherwise."""
@@ -216,12 +245,13 @@ class _Sums:
         return max(self.smm - 2.0 * level * self.sm + level * level * self.w, 0.0)
 
     def fits(self, thrust_low: float, thrust_high: float, command_low: float,
-             command_high: float, noise_variance: float) -> tuple:
+             command_high: float, noise_variance: float, reverse_ratio: float = 1.0) -> tuple:
         """
         Return ({kind: (BIC score in RSS units, value)}, noise variance) of the fault models.
 
         dead: m = 0; partial: m = k e, 0 <= k <= 0.99; inverted: m = -k e, 0 <= k <= 1;
-        stuck: m = b, a constant thrust within the thruster's range. Each fitted model pays
+        stuck: m = b, a constant thrust within the thruster's range (a negative b is
+        reverse_ratio |s| s: reverse over forward thrust). Each fitted model pays
         sigma^2 ln(N) for its parameter (BIC), stuck twice: where the command did not vary,
         m = b and m = k e fit alike, and the commoner scaled faults are preferred.
         """
@@ -236,7 +266,8 @@ class _Sums:
         variance = max(min(rss.values()) / max(self.w - 1.0, 1.0), noise_variance,
                        _NOISE_FLOOR ** 2)
         penalty = variance * math.log(max(self.w, math.e))
-        stuck_command = float(np.clip(math.copysign(math.sqrt(abs(b)), b), command_low,
+        scale = reverse_ratio if b < 0.0 else 1.0
+        stuck_command = float(np.clip(math.copysign(math.sqrt(abs(b) / scale), b), command_low,
                                       command_high))
         scores = {'dead': (rss['dead'], 0.0),
                   'partial': (rss['partial'] + penalty, k_partial),
@@ -295,12 +326,20 @@ class FaultDetector:
         n = vehicle.thruster_count
         self._n = n
         self._max_thrust = np.asarray(vehicle.max_thrust, dtype=float)
+        reverse = np.asarray(vehicle.reverse_thrust, dtype=float)
+        # Normalised thrust at rotor speed -1 is -R / F; None on a symmetric vehicle, which then
+        # takes exactly the arithmetic it took before the reverse limit existed.
+        self._reverse_ratio = None if vehicle.symmetric_thrust else reverse / self._max_thrust
+        self._plausible_thrust = PLAUSIBLE_THRUST_FACTOR * np.maximum(self._max_thrust, reverse)
         self._command_min = np.asarray(vehicle.command_min, dtype=float)
         self._command_max = np.asarray(vehicle.command_max, dtype=float)
         self._thrust_low = -np.abs(np.minimum(self._command_min, 0.0)) ** 2
+        if self._reverse_ratio is not None:
+            self._thrust_low = self._reverse_ratio * self._thrust_low
         self._thrust_high = np.maximum(self._command_max, 0.0) ** 2
         self._tau = float(vehicle.thruster_time_constant)
         self._evidence = [_Evidence(SETTLED_TIME_CONSTANTS * self._tau) for _ in range(n)]
+        self._resolve_noise()
         self.reset()
 
     # ----------------------------------------------------------------------------------- api
@@ -316,6 +355,12 @@ class FaultDetector:
         if not isinstance(config, DetectorConfig):
             raise ValueError(f'config must be a DetectorConfig, got {type(config).__name__}')
         self._config = config
+        self._resolve_noise()
+
+    @property
+    def thrust_feedback_noise_std(self) -> tuple:
+        """Return (the thrust-feedback noise std in use, N; 'parameter', 'vehicle' or 'default')."""
+        return self._noise_std, self._noise_source
 
     @property
     def thruster_count(self) -> int:
@@ -357,6 +402,7 @@ class FaultDetector:
         self._last_evidence = np.full(n, math.nan)
         self._noise_variance = np.zeros(n)
         self._settle_until = -math.inf
+        self._filter_variance = 1.0   # of the filtered noise, per unit of the samples' variance
         self._rotor = np.zeros(n)
         self._expected = np.zeros(n)
         self._measured = np.zeros(n)
@@ -382,10 +428,10 @@ class FaultDetector:
         """
         command = self._vector(command, 'command')
         thrust = self._vector(measured, 'measured')
-        if np.any(np.abs(thrust) > PLAUSIBLE_THRUST_FACTOR * self._max_thrust):
+        if np.any(np.abs(thrust) > self._plausible_thrust):
             raise ValueError(f'measured thrust {thrust.tolist()} N beyond '
                              f'{PLAUSIBLE_THRUST_FACTOR:g} x the max thrust '
-                             f'{self._max_thrust.tolist()} N')
+                             f'{(self._plausible_thrust / PLAUSIBLE_THRUST_FACTOR).tolist()} N')
         time = float(time)
         if not math.isfinite(time):
             raise ValueError(f'time must be finite, got {time}')
@@ -407,22 +453,29 @@ class FaultDetector:
             self._restarts += dt is not None
             if dt is None or dt < 0.0:
                 self._last_evidence = np.full(self._n, time)
-            self._rotor = np.clip(np.sign(measured_n) * np.sqrt(np.abs(measured_n)),
+            level = np.abs(measured_n) if self._reverse_ratio is None else \
+                np.abs(measured_n) / np.where(measured_n >= 0.0, 1.0, self._reverse_ratio)
+            self._rotor = np.clip(np.sign(measured_n) * np.sqrt(level),
                                   self._command_min, self._command_max)
-            self._expected = np.abs(self._rotor) * self._rotor
+            self._expected = dynamics.thrust_from_rotor_speed(self._rotor, 1.0,
+                                                              self._reverse_ratio)
             self._measured = measured_n.copy()
+            self._filter_variance = 1.0     # the filters hold one raw sample
             self._rate = np.zeros(self._n)
             self._settle_until = time + cfg.settle_time_s
             return False
         self._rotor = self._rotor + dynamics.rotor_lag_gain(dt, self._tau) * \
             (command - self._rotor)
-        expected_n = dynamics.thrust_from_rotor_speed(self._rotor, 1.0)
+        expected_n = dynamics.thrust_from_rotor_speed(self._rotor, 1.0, self._reverse_ratio)
         gain = dynamics.rotor_lag_gain(dt, cfg.filter_time_constant_s)
         self._expected = self._expected + gain * (expected_n - self._expected)
         self._measured = self._measured + gain * (measured_n - self._measured)
+        self._filter_variance = (1.0 - gain) ** 2 * self._filter_variance + gain ** 2
         # |de/dt| of the predicted thrust: a timing error of delta gives a residual of about
-        # delta |de/dt| (e = |s| s, ds/dt = (c - s) / tau).
+        # delta |de/dt| (e = T |s| s, ds/dt = (c - s) / tau).
         rate = 2.0 * np.abs(self._rotor) * np.abs(command - self._rotor) / self._tau
+        if self._reverse_ratio is not None:
+            rate = np.where(self._rotor >= 0.0, 1.0, self._reverse_ratio) * rate
         self._rate = self._rate + gain * (rate - self._rate)
         if time < self._settle_until:
             return False   # the prediction is still converging from its start
@@ -481,14 +534,34 @@ class FaultDetector:
             return math.nan
         return float(self._time - self._last_evidence[i])
 
+    def _resolve_noise(self) -> None:
+        """Take the feedback noise from the parameter, else the vehicle file, else the default."""
+        std = self._config.thrust_feedback_noise_std
+        if std >= 0.0:
+            self._noise_std, self._noise_source = std, 'parameter'
+        elif self._vehicle.thrust_feedback_noise_std is not None:
+            self._noise_std = float(self._vehicle.thrust_feedback_noise_std)
+            self._noise_source = 'vehicle'
+        else:
+            self._noise_std, self._noise_source = DEFAULT_THRUST_FEEDBACK_NOISE_STD, 'default'
+        self._noise_fraction = self._noise_std / self._max_thrust    # per sample, normalised
+
+    def _noise_factor(self, i: int) -> float:
+        """Return q >= 1: how far the absolute threshold and the guard are raised for noise."""
+        cfg = self._config
+        floor = cfg.noise_sigmas * float(self._noise_fraction[i]) * \
+            math.sqrt(self._filter_variance)
+        return max(1.0, floor / cfg.residual_threshold)
+
     def _threshold(self, i: int) -> float:
         cfg = self._config
-        return cfg.residual_threshold + cfg.relative_threshold * abs(float(self._expected[i])) \
-            + cfg.timing_tolerance_s * float(self._rate[i])
+        return cfg.residual_threshold * self._noise_factor(i) + \
+            cfg.relative_threshold * abs(float(self._expected[i])) + \
+            cfg.timing_tolerance_s * float(self._rate[i])
 
     def _guard_active(self, i: int) -> bool:
         level = max(abs(float(self._expected[i])), abs(float(self._measured[i])))
-        return level >= self._config.guard
+        return level >= self._config.guard * self._noise_factor(i)
 
     def _step_thruster(self, i: int, time: float, dt: float, expected: float,
                        measured: float, decay: float) -> bool:
@@ -553,6 +626,8 @@ class FaultDetector:
         evidence = self._evidence[i]
         if published.kind == 'stuck':
             b = abs(published.value) * published.value
+            if b < 0.0 and self._reverse_ratio is not None:
+                b = float(self._reverse_ratio[i]) * b
             rss_fault = evidence.sums.rss_constant(b)
         else:
             gain = {'dead': 0.0, 'partial': published.value,
@@ -634,7 +709,8 @@ class FaultDetector:
         scores, variance = self._evidence[i].sums.fits(
             float(self._thrust_low[i]), float(self._thrust_high[i]),
             float(self._command_min[i]), float(self._command_max[i]),
-            float(self._noise_variance[i]))
+            float(self._noise_variance[i]),
+            1.0 if self._reverse_ratio is None else float(self._reverse_ratio[i]))
         self._scores[i] = (scores, variance)
         kind = min(scores, key=lambda name: scores[name][0])
         return _Estimate(kind, scores[kind][1])

@@ -92,8 +92,8 @@ def noise_pass(noise, k, commands):
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH, inline=PASS_INLINE)
-def thruster_pass(commands, j, lo, hi, stuck, stuck_value, gain, thrust_scale, lag, allocation_t,
-                  rotors, thrust, tau):
+def thruster_pass(commands, j, lo, hi, stuck, stuck_value, gain, reverse_gain, thrust_scale, lag,
+                  allocation_t, rotors, thrust, tau):
     """
     Apply one thruster's command to S candidates: saturation, stuck rotor, lag, thrust, wrench.
 
@@ -108,6 +108,9 @@ def thruster_pass(commands, j, lo, hi, stuck, stuck_value, gain, thrust_scale, l
         (faults.stuck_mask()[j], nan_to_num(faults.stuck_values())[j]).
     gain (float): thrust at a rotor speed of 1, fault included:
         faults.thrust_gain()[j] * vehicle.max_thrust[j] (N; negative when inverted).
+    reverse_gain (float): the same at a rotor speed of -1, with vehicle.reverse_thrust[j]
+        (a propeller pushes less in reverse; equal to gain for a symmetric thruster, which
+        then gives the same bits as one gain).
     thrust_scale (S,): per-run factor on the thrust (ModelPerturbation.thrust_scale; ones).
     lag (float): dynamics.rotor_lag_gain(dt, vehicle.thruster_time_constant).
     allocation_t (n, 6): B^T; row j is B[:, j], the wrench per newton of thrust.
@@ -124,7 +127,8 @@ def thruster_pass(commands, j, lo, hi, stuck, stuck_value, gain, thrust_scale, l
         commands[j, s] = c
         speed = rotors[j, s] + lag * (c - rotors[j, s])
         rotors[j, s] = speed
-        thrust[s] = gain * thrust_scale[s] * abs(speed) * speed
+        g = gain if speed >= 0.0 else reverse_gain
+        thrust[s] = g * thrust_scale[s] * abs(speed) * speed
     for axis in range(6):
         b = allocation_t[j, axis]
         if b != 0.0:

@@ -45,7 +45,8 @@ def _build_rollout(passes_digest: int):
 
     @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
     def rollout_kernel(start, thetas_t, features, roles, param_offset, vertical_gain, command_lo,
-                       command_hi, stuck, stuck_value, thrust_gain, lag, allocation_t, m_rb,
+                       command_hi, stuck, stuck_value, thrust_gain, reverse_gain, lag,
+                       allocation_t, m_rb,
                        added_mass, lin, quad, net_weight, moment_arm, kp, kd, attitude_gain,
                        attitude, dt, target,
                        target_velocity, velocity_weight, tolerance, noise, has_noise,
@@ -117,8 +118,8 @@ def _build_rollout(passes_digest: int):
                 noise_pass(noise, k, commands)
             for j in range(n_thrusters):
                 thruster_pass(commands, j, command_lo[j], command_hi[j], stuck[j],
-                              stuck_value[j], thrust_gain[j], thrust_scale, lag, allocation_t,
-                              rotors, thrust, tau)
+                              stuck_value[j], thrust_gain[j], reverse_gain[j], thrust_scale, lag,
+                              allocation_t, rotors, thrust, tau)
                 if record:
                     for s in range(n_candidates):
                         recorded_commands[s, k, j] = commands[j, s]
@@ -149,13 +150,13 @@ def vehicle_constants(vehicle, faults) -> dict:
     """
     Return the passes' arguments that depend on the vehicle and its faults only, by name.
 
-    vertical_gain (n, 3), kp, kd, attitude_gain (4,), attitude (bool): the vertical group's
-    hold (vertical_hold.py); command_lo, command_hi (n,), stuck (n,) bool, stuck_value (n,),
-    thrust_gain (n,) (fault
-    gain times max thrust, N), allocation_t (n, 6) = B^T (row j is thruster_pass's
-    allocation_column), m_rb (36-tuple), added_mass, lin, quad (6-tuples), net_weight (float),
-    moment_arm (3-tuple): the arguments of _kernel_passes.thruster_pass and rigid_body_pass
-    but the rotor lag, which depends on the step (dynamics.rotor_lag_gain).
+    vertical_gain (n, 3), kp, kd, attitude_gain (4,), attitude (bool): the vertical group's hold
+    (vertical_hold.py); command_lo, command_hi (n,), stuck (n,) bool, stuck_value (n,),
+    thrust_gain, reverse_gain (n,) (fault gain times the forward and the reverse thrust, N),
+    allocation_t (n, 6) = B^T (row j is thruster_pass's allocation_column), m_rb (36-tuple),
+    added_mass, lin, quad (6-tuples), net_weight (float), moment_arm (3-tuple): the arguments of
+    _kernel_passes.thruster_pass and rigid_body_pass but the rotor lag, which depends on the step
+    (dynamics.rotor_lag_gain).
     """
     rigid = vehicle.rigid_body_mass_matrix
     rigid = 0.5 * (rigid + rigid.T)
@@ -175,6 +176,7 @@ def vehicle_constants(vehicle, faults) -> dict:
         'stuck': faults.stuck_mask(),
         'stuck_value': np.nan_to_num(faults.stuck_values()),
         'thrust_gain': faults.thrust_gain() * vehicle.max_thrust,
+        'reverse_gain': faults.thrust_gain() * vehicle.reverse_thrust,
         'allocation_t': np.ascontiguousarray(vehicle.thruster_allocation.T),
         # M = M_RB + M_A with M_A diagonal (VehicleConfig.added_mass): the kernel scales M_A
         # per run (ModelPerturbation.added_mass_scale), so the two come apart.
@@ -322,7 +324,8 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None, recor
     rows = perturbation_rows(setup, perturbation, candidates)
     _rollout(np.array(setup.start), np.ascontiguousarray(thetas.T), c['features'], c['roles'],
              c['param_offset'], c['vertical_gain'], c['command_lo'], c['command_hi'],
-             c['stuck'], c['stuck_value'], c['thrust_gain'], c['lag'], c['allocation_t'],
+             c['stuck'], c['stuck_value'], c['thrust_gain'], c['reverse_gain'], c['lag'],
+             c['allocation_t'],
              c['m_rb'], c['added_mass'], c['lin'], c['quad'], c['net_weight'],
              c['moment_arm'], c['kp'], c['kd'], c['attitude_gain'], c['attitude'], setup.dt,
              np.array(setup.target), np.array(setup.target_velocity),

@@ -39,8 +39,8 @@ def _build_step(passes_digest: int):
 
     @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
     def step_kernel(states, commands, dt, lag, command_lo, command_hi, stuck, stuck_value,
-                    thrust_gain, allocation_t, m_rb, added_mass, lin, quad, net_weight,
-                    moment_arm, current_ned, out):
+                    thrust_gain, reverse_gain, allocation_t, m_rb, added_mass, lin, quad,
+                    net_weight, moment_arm, current_ned, out):
         """Advance states (S, size) under commands (S, n) and currents (S, 3) into out."""
         if passes_digest == 0:      # never true: puts the digest into the closure
             return
@@ -64,7 +64,8 @@ def _build_step(passes_digest: int):
                 command[j, s] = commands[s, j]
                 rotor[j, s] = states[s, 13 + j]
             thruster_pass(command, j, command_lo[j], command_hi[j], stuck[j], stuck_value[j],
-                          thrust_gain[j], ones, lag, allocation_t, rotor, thrust, tau)
+                          thrust_gain[j], reverse_gain[j], ones, lag, allocation_t, rotor,
+                          thrust, tau)
             for s in range(n_states):
                 out[s, 13 + j] = rotor[j, s]
         rigid_body_pass(dt, m_rb, added_mass, lin, quad, net_weight, moment_arm, ones, ones,
@@ -129,6 +130,7 @@ class CompiledStep:
         out = np.empty_like(states)
         _step(states, commands, float(dt), lag,
               c['command_lo'], c['command_hi'], c['stuck'], c['stuck_value'],
-              c['thrust_gain'], c['allocation_t'], c['m_rb'], c['added_mass'], c['lin'],
-              c['quad'], c['net_weight'], c['moment_arm'], current, out)
+              c['thrust_gain'], c['reverse_gain'], c['allocation_t'], c['m_rb'],
+              c['added_mass'], c['lin'], c['quad'], c['net_weight'], c['moment_arm'], current,
+              out)
         return out[0] if single else out

@@ -68,8 +68,11 @@ def vertical_gains(vehicle: VehicleConfig, faults: FaultState) -> np.ndarray:
     if not vehicle.attitude_hold.active:
         gains[group, 0] = signs[group]
     elif group:
+        # The law is linear in the commands, the thrust is not: a thruster's mean of its
+        # forward and reverse thrust is its authority for the allocation.
+        mean_thrust = 0.5 * (vehicle.max_thrust + vehicle.reverse_thrust)
         wrench = vehicle.thruster_allocation[list(VERTICAL_ROWS)][:, group] * \
-            (faults.thrust_gain() * vehicle.max_thrust)[group]
+            (faults.thrust_gain() * mean_thrust)[group]
         heave = float(wrench[0] @ signs[group])
         demand = np.diag([heave, np.abs(wrench[1]).sum(), np.abs(wrench[2]).sum()])
         weight = np.diag([HEAVE_PRIORITY, 1.0, 1.0])

@@ -51,7 +51,9 @@ def test_file_loads_with_eight_thrusters_four_per_group(heavy: VehicleConfig) ->
     assert heavy.thruster_count == 8
     assert heavy.indices_in_group('horizontal') == (0, 1, 2, 3)
     assert heavy.indices_in_group('vertical') == (4, 5, 6, 7)
-    np.testing.assert_allclose(heavy.max_thrust, 40.2)
+    # A T200 at 16 V pushes 51.5 N forward and 40.2 N in reverse.
+    np.testing.assert_allclose(heavy.max_thrust, 51.5)
+    np.testing.assert_allclose(heavy.reverse_thrust, 40.2)
 
 
 def test_horizontal_thrusters_span_surge_sway_and_yaw(heavy: VehicleConfig) -> None:
