@@ -18,6 +18,7 @@
     noise_std: 0.05             # command noise sigma [ours]: the paper does not state it; why: planner.py
     tolerance_m: 0.02           # epsilon [paper]
     near_m: 0.2                 # the predecessors' success radius [ICRA14]
+    max_tilt_deg: 25.0          # selectable candidates tilt less [ours], why: planner.py
     horizon_s: 60.0             # T [ICRA14]
     dt_s: 0.1                   # planning step [ours]; within 1 % of dt/10 (test_rollout.py)
     velocity_weight: 50.0       # w of eq. (2) [ours], see core/sim/rollout.py

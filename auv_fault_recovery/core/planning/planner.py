@@ -37,6 +37,9 @@ One safeguard beyond the paper: a candidate whose noiseless run ends farther tha
 from the target cannot be selected while another one gets there (all can, when none does).
 Without it, a policy that reliably stops 1 m short has a small covariance and won the
 selection on one seed of five in bench_recovery.py; the paper's top policies all reached.
+A second one for vehicles that can tilt (issue #29): a candidate whose noiseless run rolls or
+pitches beyond `max_tilt_deg` cannot be selected while another stays within it
+(selectable_mask; the planar final error alone cannot tell a plan that rolled over).
 """
 
 import dataclasses
@@ -53,7 +56,7 @@ from auv_fault_recovery.core.planning.search import differential_evolution, Prog
     SearchSettings
 from auv_fault_recovery.core.planning.seeding import reallocation_seed
 from auv_fault_recovery.core.sim import batched_rollout, command_noise, horizontal_rank, \
-    rollout_costs, RolloutSetup
+    rollout_costs, RolloutSetup, tilt_and_depth_error
 import numpy as np
 
 
@@ -94,6 +97,12 @@ class PlannerSettings:
     # Seed the search with the re-allocation feedback law flown in the model, projected on
     # the Fourier basis (core/planning/seeding.py).
     feedback_seed: bool = True
+    # Largest |roll| or |pitch| of a selectable candidate's noiseless run, deg (180: no
+    # limit). Ours: the BlueROV2 Heavy's plans tilt up to 16 deg with its attitude hold
+    # (doc/results.md, 21 December 2026), a vehicle that rolls past 25 deg has left the
+    # attitude its sensors (a DVL's beams, a camera) were mounted for. The Girona 500's
+    # metacentric height keeps its plans within a degree: the limit never binds there.
+    max_tilt_deg: float = 25.0
 
     def __post_init__(self) -> None:
         """Validate; raise ValueError naming the bad setting."""
@@ -116,6 +125,8 @@ class PlannerSettings:
             raise ValueError(f'threads must be an integer >= 1, got {self.threads!r}')
         if not (0.0 <= self.refine_share < 1.0):
             raise ValueError(f'refine_share must be in [0, 1), got {self.refine_share!r}')
+        if not (0.0 < self.max_tilt_deg <= 180.0):
+            raise ValueError(f'max_tilt_deg must be in (0, 180], got {self.max_tilt_deg!r}')
 
 
 @dataclass(frozen=True)
@@ -152,6 +163,9 @@ class RecoveryPlan:
     stop_reason: str
     timings: dict                        # search_s, noisy_s, selection_s, total_s
     noisy_paths: np.ndarray | None = None  # (n, M, K + 1, 2) when recorded
+    # (n,) each candidate's noiseless max |roll| or |pitch| (deg) and max |z - z_start| (m).
+    candidate_tilt_deg: np.ndarray | None = None
+    candidate_depth_error_m: np.ndarray | None = None
     # What flies: open loop (theta), or a feedback law (core/planning/portfolio.py chose it).
     strategy: StrategyKind = StrategyKind.OPEN_LOOP
     feedback: StrategySpec | None = None     # the spec of a feedback strategy's law
@@ -168,6 +182,12 @@ class RecoveryPlan:
         """Return the noiseless distance to the target at T, m."""
         return float(np.linalg.norm(self.predicted_states[-1, :2] - np.array(self.setup.target)))
 
+    @property
+    def predicted_attitude(self) -> tuple:
+        """Return (max tilt, deg; max depth error, m) of what flies, noiseless prediction."""
+        tilt, depth = tilt_and_depth_error(self.predicted_states, self.setup.start[2])
+        return float(tilt), float(depth)
+
     def driven_commands(self, t: float) -> np.ndarray:
         """Return the policy's commands for the driven thrusters at plan time t (clipped)."""
         return self.setup.driven_commands(self.theta, np.array([t]))[0]
@@ -183,6 +203,8 @@ class RecoveryPlan:
             'theta': self.theta.tolist(),
             'candidate_thetas': self.candidate_thetas.tolist(),
             'predicted_final_error_m': self.predicted_final_error,
+            'predicted_max_tilt_deg': self.predicted_attitude[0],
+            'predicted_max_depth_error_m': self.predicted_attitude[1],
             'candidates': [c.as_row() for c in self.table.candidates],
             'alpha_sweep': [{'alpha': a, 'selected_rank': r} for a, r in self.table.alpha_sweep],
             'generations': self.generations,
@@ -239,6 +261,23 @@ def planar_infeasibility(vehicle, thrusters) -> str | None:
     return (f'the usable thrusters {names} span only {rank} of the planar directions (surge, '
             f'sway, yaw): lost directions {", ".join(lost)}; the vehicle cannot be steered to '
             f'a point in the plane')
+
+
+def selectable_mask(noiseless_errors: np.ndarray, tilt_deg: np.ndarray, near: float,
+                    max_tilt_deg: float) -> np.ndarray:
+    """
+    Return which candidates may be selected: within max_tilt_deg, and reaching within near.
+
+    Level first: among the level candidates, those that reach (all level ones when none
+    reaches); when none is level, those that reach, as without the limit. All False means
+    "no rule applies" (robustness.select then takes every candidate).
+    """
+    reaches = np.asarray(noiseless_errors) <= near
+    level = np.asarray(tilt_deg) <= max_tilt_deg
+    if not np.any(level):
+        return reaches
+    both = reaches & level
+    return both if np.any(both) else level
 
 
 def distinct_candidates(paths: np.ndarray, costs: np.ndarray, count: int,
@@ -320,11 +359,13 @@ def plan_recovery(setup: RolloutSetup, settings: PlannerSettings = PlannerSettin
     finals = noisy.final_state[:, :2].reshape(len(thetas), runs, 2)
     noiseless_errors = np.linalg.norm(
         candidates.final_state[:, :2] - np.array(setup.target), axis=1)
+    tilt, depth_error = tilt_and_depth_error(candidates.states, setup.start[2])
     table = score_candidates(finals, noisy.time_to_target.reshape(len(thetas), runs),
                              np.array(setup.target), setup.horizon, setup.tolerance,
                              settings.alpha, costs=costs,
                              metric=settings.covariance_metric, near=settings.near_m,
-                             eligible=noiseless_errors <= settings.near_m)
+                             eligible=selectable_mask(noiseless_errors, tilt, settings.near_m,
+                                                      settings.max_tilt_deg))
     selected = table.selected
     finished = time.perf_counter()
     noisy_paths = None
@@ -338,4 +379,4 @@ def plan_recovery(setup: RolloutSetup, settings: PlannerSettings = PlannerSettin
         stop_reason=result.stop_reason,
         timings={'search_s': searched - started, 'noisy_s': noisy_done - searched,
                  'selection_s': finished - noisy_done, 'total_s': finished - started},
-        noisy_paths=noisy_paths)
+        noisy_paths=noisy_paths, candidate_tilt_deg=tilt, candidate_depth_error_m=depth_error)

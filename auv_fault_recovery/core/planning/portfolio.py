@@ -46,9 +46,11 @@ import dataclasses
 from auv_fault_recovery.core.control import batched_feedback_rollout, FeedbackGains, \
     FeedbackSpec, mpc_noisy_rollouts, MpcSpec, reference_flight, StrategyKind, TrackingFeedback
 from auv_fault_recovery.core.model import UncertaintyModel
-from auv_fault_recovery.core.planning.planner import PortfolioOutcome, RecoveryPlan
+from auv_fault_recovery.core.planning.planner import PortfolioOutcome, RecoveryPlan, \
+    selectable_mask
 from auv_fault_recovery.core.planning.robustness import score_candidates
-from auv_fault_recovery.core.sim import batched_rollout, command_noise, RolloutSetup
+from auv_fault_recovery.core.sim import batched_rollout, command_noise, RolloutSetup, \
+    tilt_and_depth_error
 import numpy as np
 
 KINDS = (StrategyKind.OPEN_LOOP, StrategyKind.REALLOCATION, StrategyKind.TRACKING)
@@ -66,10 +68,17 @@ def tracking_spec(plan_states: np.ndarray, plan_setpoints: np.ndarray, setup: Ro
                         feedforward=np.asarray(plan_setpoints)[None], dt=setup.dt)
 
 
-def selectable(noiseless_errors: np.ndarray, shares: np.ndarray, near: float) -> np.ndarray:
-    """Return the selection mask: reaches noiselessly, and near the best noisy share."""
-    reaches = noiseless_errors <= near
-    pool = reaches if np.any(reaches) else np.ones_like(reaches)
+def selectable(noiseless_errors: np.ndarray, shares: np.ndarray, near: float,
+               tilt_deg: np.ndarray | None = None, max_tilt_deg: float = 180.0) -> np.ndarray:
+    """
+    Return the selection mask: level and reaching noiselessly, and near the best noisy share.
+
+    Level and reaching as planner.selectable_mask decides (level first); tilt_deg None: every
+    candidate counts as level.
+    """
+    tilt = np.zeros(len(noiseless_errors)) if tilt_deg is None else np.asarray(tilt_deg)
+    pool = selectable_mask(noiseless_errors, tilt, near, max_tilt_deg)
+    pool = pool if np.any(pool) else np.ones_like(pool)
     best = float(np.max(np.where(pool, shares, -np.inf)))
     return pool & (shares >= best - SHARE_MARGIN)
 
@@ -77,7 +86,8 @@ def selectable(noiseless_errors: np.ndarray, shares: np.ndarray, near: float) ->
 def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise_seed: int,
                     alpha: float, metric: str, near: float, kinds: tuple = KINDS,
                     uncertainty: UncertaintyModel | None = None,
-                    gains: FeedbackGains | None = None) -> PortfolioOutcome:
+                    gains: FeedbackGains | None = None,
+                    max_tilt_deg: float = 180.0) -> PortfolioOutcome:
     """
     Rate the DE plan's candidates and the feedback strategies on the same noisy runs.
 
@@ -86,7 +96,8 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
     (damping, thrust, added-mass factors and a current around the setup's), the same draws
     for every candidate, so that the covariance measures robustness to what the onboard
     model gets wrong, not only to command noise. gains: of the feedback laws (their defaults
-    when None).
+    when None). max_tilt_deg: a candidate predicted to tilt more is not selectable while
+    another is not (PlannerSettings.max_tilt_deg; 180 deg, no limit, by default here).
     """
     gains = gains or FeedbackGains()
     setup = plan.setup
@@ -162,10 +173,12 @@ def score_portfolio(plan: RecoveryPlan, noise_runs: int, noise_std: float, noise
     target = np.array(setup.target)
     noiseless_errors = np.linalg.norm(predicted[:, -1, :2] - target, axis=1)
     shares = np.mean(np.linalg.norm(final_positions - target, axis=2) <= near, axis=1)
+    tilt, _ = tilt_and_depth_error(predicted, setup.start[2])
     table = score_candidates(final_positions, np.concatenate(times), target, setup.horizon,
                              setup.tolerance, alpha, costs=np.concatenate(costs),
                              metric=metric, near=near,
-                             eligible=selectable(noiseless_errors, shares, near))
+                             eligible=selectable(noiseless_errors, shares, near, tilt,
+                                                 max_tilt_deg))
     return PortfolioOutcome(labels=tuple(labels), kinds=tuple(kind_of),
                             policy_ranks=tuple(ranks), table=table, predicted_states=predicted,
                             setpoints=np.concatenate(commands), specs=tuple(specs))

@@ -89,7 +89,7 @@ from auv_fault_recovery.core.recovery.executive_settings import ExecutiveSetting
 from auv_fault_recovery.core.recovery.plans import PlanKind, run_request
 from auv_fault_recovery.core.recovery.recovery_parameters import with_overrides
 from auv_fault_recovery.core.sim import CompiledStep, horizontal_rank, initial_state, \
-    thruster_forces
+    thruster_forces, tilt_and_depth_error
 import numpy as np
 
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
@@ -316,9 +316,8 @@ def attitude_figures(times: np.ndarray, states: np.ndarray, fault_s: float,
     after = states[times >= fault_s - 1e-9]
     if not len(after):
         return math.nan, math.nan
-    euler = dynamics.quaternion_to_euler(after[:, dynamics.STATE_QUATERNION])
-    return (float(np.degrees(np.abs(euler[:, :2]).max())),
-            float(np.abs(after[:, 2] - z_ref).max()))
+    tilt, depth = tilt_and_depth_error(after, z_ref)
+    return float(tilt), float(depth)
 
 
 def hold_figures(times: np.ndarray, states: np.ndarray, goal_xy, can_hold: bool,

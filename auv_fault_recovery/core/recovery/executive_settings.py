@@ -49,9 +49,11 @@ from auv_fault_recovery.core.sim import batched_rollout
 # flight spent 3.7 s of CPU on a search it threw away.
 SEARCH_FREE_STRATEGIES = (StrategyChoice.REALLOCATION, StrategyChoice.MPC)
 # What strategy `paper` sets over the parameter values: no refinement, no feedback seed, no
-# warm start (from the plan library or the running plan), no replan.
+# warm start (from the plan library or the running plan), no replan, no tilt limit (the
+# paper's model is planar).
 PAPER_PIPELINE = {'refine': False, 'feedback_seed': False, 'warm_start': False,
-                  'replan_period_s': 0.0, 'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0}
+                  'replan_period_s': 0.0, 'replan_deviation_m': 0.0, 'replan_end_error_m': 0.0,
+                  'max_tilt_deg': 180.0}
 # Strategies that fly the covariance-selected open-loop policy of the plan as planned.
 COVARIANCE_PICKS = (StrategyChoice.PAPER, StrategyChoice.PAPER_REFINED)
 
@@ -113,7 +115,7 @@ class ExecutiveSettings:
             noise_runs=v['noise_runs'], noise_std=v['noise_std'], noise_seed=v['seed'],
             alpha=v['alpha'], covariance_metric=v['covariance_metric'], near_m=v['near_m'],
             threads=v['threads'], refine=bool(v['refine']),
-            feedback_seed=bool(v['feedback_seed']))
+            feedback_seed=bool(v['feedback_seed']), max_tilt_deg=v['max_tilt_deg'])
         setup_args = (('horizon', v['horizon_s']), ('dt', v['dt_s']),
                       ('velocity_weight', v['velocity_weight']),
                       ('tolerance', v['tolerance_m']), ('basis_order', v['fourier_order']))
@@ -176,7 +178,7 @@ def choose_strategy(plan: RecoveryPlan, settings: ExecutiveSettings) -> Recovery
     chosen = settings.planner
     outcome = score_portfolio(plan, chosen.noise_runs, chosen.noise_std, chosen.noise_seed,
                               chosen.alpha, chosen.covariance_metric, chosen.near_m, kinds,
-                              settings.uncertainty)
+                              settings.uncertainty, max_tilt_deg=chosen.max_tilt_deg)
     return fly_selection(plan, outcome)
 
 

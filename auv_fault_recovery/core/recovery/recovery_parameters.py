@@ -68,6 +68,10 @@ PARAMETERS: dict[str, tuple] = {
     'near_m': (0.2, 'Second success radius of the candidate table; only candidates whose '
                'noiseless run ends this close may be selected (while any does).',
                (0.001, 10.0), False),
+    'max_tilt_deg': (25.0, 'Largest |roll| or |pitch| of the noiseless prediction of a '
+                     'selectable candidate, deg (while any candidate stays within it; 180: '
+                     'no limit). Strategy paper ignores it, as the paper had none.',
+                     (1.0, 180.0), False),
     'horizon_s': (60.0, 'Plan horizon T (predecessors: 60 s).', (1.0, 600.0), False),
     'dt_s': (0.1, 'Planning model step; the horizon must be a whole number of steps.',
              (0.005, 1.0), False),

@@ -105,3 +105,18 @@ def vertical_hold_command(vehicle: VehicleConfig, faults: FaultState, thruster: 
         # The depth term alone, as the kernels and every release before issue #29 compute it.
         return float(row[0] * demands[0])
     return float(row @ demands)
+
+
+def tilt_and_depth_error(states: np.ndarray, z_ref: float) -> tuple:
+    """
+    Return (max tilt, deg; max depth error, m) of trajectories (..., K + 1, state size).
+
+    The tilt of a state is the larger of |roll| and |pitch|; the depth error |z - z_ref|. Both
+    are maxima over the steps (the axis before the state's), one per trajectory: what a planar
+    final error cannot show, a plan or flight that rolled over or left its depth (issue #29).
+    """
+    states = np.asarray(states, dtype=float)
+    euler = dynamics.quaternion_to_euler(states[..., dynamics.STATE_QUATERNION])
+    tilt = np.degrees(np.abs(euler[..., :2]).max(axis=(-1, -2)))
+    depth = np.abs(states[..., 2] - z_ref).max(axis=-1)
+    return tilt, depth
