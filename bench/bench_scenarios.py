@@ -37,12 +37,15 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
     control command; the truth's simulation excluded), median over its flights;
   scenarios_final_error_p95_m_<method> (scenarios_final_error_p95_m_recovery,
     scenarios_final_error_p95_m_mpc, ...);
-  scenarios_success_recovery_<vehicle>, _held_, scenarios_final_error_p95_m_recovery_<vehicle>:
-    the recovery's figures again, named by the campaign's vehicle (its `vehicle` key; the
-    Girona 500, girona500, by default);
-  scenarios_max_tilt_deg_p95, scenarios_depth_error_m_p95: over the recovery's flights, from the
-    fault on, the largest |roll| or |pitch| and distance from the start depth (issue #29: the
-    planar error alone cannot tell a flight that flipped);
+  scenarios_success_<method>_<vehicle>, scenarios_success_held_<method>_<vehicle>,
+    scenarios_final_error_p95_m_<method>_<vehicle> (e.g. scenarios_success_recovery_girona500,
+    scenarios_success_recovery_bluerov2_heavy): every method's figures over one vehicle's
+    flights (the campaign's `vehicle` or `vehicles`; the Girona 500, girona500, by default),
+    with scenarios_worst_class_margin_<vehicle>, _held_<vehicle>, and
+    scenarios_max_tilt_deg_p95_<vehicle>, scenarios_depth_error_m_p95_<vehicle>;
+  scenarios_max_tilt_deg_p95, scenarios_depth_error_m_p95: over the recovery's flights of every
+    vehicle, from the fault on, the largest |roll| or |pitch| and distance from the start
+    depth (issue #29: the planar error alone cannot tell a flight that flipped);
   scenarios_worst_class_margin: min over classes (fault type x start x condition) of
     success(recovery) - max(success of reallocation, top1, paper, paper_refined);
     scenarios_worst_class_margin_held the same on the held criterion;
@@ -122,6 +125,24 @@ def detection_figures(rows) -> tuple:
     return [t for t in times if math.isfinite(t)], share
 
 
+def vehicle_lines(rows: list, vehicle: str) -> None:
+    """Print one vehicle's figures: every method's, named by the vehicle (issue #29)."""
+    summary = method_summary(rows)
+    for method, figures in summary.items():
+        print(f'BENCH scenarios_success_{method}_{vehicle} {figures["success"]:.3f}')
+        print(f'BENCH scenarios_success_held_{method}_{vehicle} {figures["success_held"]:.3f}')
+        print(f'BENCH scenarios_final_error_p95_m_{method}_{vehicle} '
+              f'{figures["final_error_p95_m"]:.3f}')
+    if 'recovery' in summary:
+        print(f'BENCH scenarios_max_tilt_deg_p95_{vehicle} '
+              f'{summary["recovery"]["max_tilt_deg_p95"]:.2f}')
+        print(f'BENCH scenarios_depth_error_m_p95_{vehicle} '
+              f'{summary["recovery"]["depth_error_m_p95"]:.3f}')
+    print(f'BENCH scenarios_worst_class_margin_{vehicle} {worst_class_margin(rows):.3f}')
+    print(f'BENCH scenarios_worst_class_margin_held_{vehicle} '
+          f'{worst_class_margin(rows, criterion="held"):.3f}')
+
+
 def main() -> None:
     """Run the matrix and print the BENCH lines."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -189,17 +210,14 @@ def main() -> None:
     for method, figures in summary.items():
         print(f'BENCH scenarios_final_error_p95_m_{method} {figures["final_error_p95_m"]:.3f}')
     if 'recovery' in summary:
-        # The recovery's figures again with the vehicle's name (issue #29: per vehicle).
-        vehicle = config.vehicle_name or load_default_vehicle().name
-        figures = summary['recovery']
-        print(f'BENCH scenarios_success_recovery_{vehicle} {figures["success"]:.3f}')
-        print(f'BENCH scenarios_success_held_recovery_{vehicle} {figures["success_held"]:.3f}')
-        print(f'BENCH scenarios_final_error_p95_m_recovery_{vehicle} '
-              f'{figures["final_error_p95_m"]:.3f}')
-        # Over the recovery's flights, from the fault on (FlightResult.max_tilt_deg, ...).
+        # Over the recovery's flights of every vehicle, from the fault on.
         print(f'BENCH scenarios_max_tilt_deg_p95 {summary["recovery"]["max_tilt_deg_p95"]:.2f}')
         print(f'BENCH scenarios_depth_error_m_p95 '
               f'{summary["recovery"]["depth_error_m_p95"]:.3f}')
+    default_name = load_default_vehicle().name
+    for vehicle in config.vehicle_names:
+        mine = [row for row in rows if row.get('vehicle', '') == vehicle]
+        vehicle_lines(mine, vehicle or default_name)
     print(f'BENCH scenarios_worst_class_margin {worst_class_margin(rows):.3f}')
     print(f'BENCH scenarios_worst_class_margin_held '
           f'{worst_class_margin(rows, criterion="held"):.3f}')

@@ -23,6 +23,12 @@ condition x variant (recovery-parameter overrides) x seed x method, in that nest
   vehicle: bluerov2_heavy.yaml       the vehicle file the flights fly (default: the bundled
                                      Girona 500): relative to the campaign's folder or to
                                      config/; the thrusters below are its names
+  vehicles: [{vehicle: girona500.yaml, thrusters: [surge_port, sway]},
+             {vehicle: bluerov2_heavy.yaml, thrusters: [h_front_starboard], faults: [...]}]
+                                     several vehicles in one campaign, instead of `vehicle`:
+                                     the grid once per entry, whose thrusters, faults and goals
+                                     (named by that vehicle's thrusters) replace the top-level
+                                     ones; its scenarios follow each other in the entries' order
   methods: all | [none, recovery]    `all` = the flight module's METHODS
   faults: [{type: dead}, {type: partial, value: 0.5}, ...]
                                      a fault may bring others, on named thrusters, `delay_s`
@@ -58,7 +64,10 @@ import yaml
 FAULT_TYPES = ('dead', 'partial', 'stuck', 'inverted')
 STARTS = ('rest', 'cruising')
 CONFIG_KEYS = {'flight', 'methods', 'faults', 'thrusters', 'starts', 'goals', 'conditions',
-               'variants', 'seeds', 'scenario', 'description', 'vehicle'}
+               'variants', 'seeds', 'scenario', 'description', 'vehicle', 'vehicles'}
+# What an entry of `vehicles` may set beside its vehicle file: what is named by its thrusters
+# or depends on its size.
+VEHICLE_ENTRY_KEYS = {'vehicle', 'thrusters', 'faults', 'goals'}
 CONDITION_KEYS = {'damping_scale', 'thrust_scale', 'current_ned', 'command_noise_std'}
 # FlightScenario fields the grid sets; `scenario:` may set any other field for every scenario
 # (e.g. duration_s, detection_latency_s or detection, command_noise_std, search_generations).
@@ -229,6 +238,14 @@ class CampaignConfig:
     vehicle_file: str = ''    # the `vehicle` key, resolved ('': the flight's default vehicle)
     vehicle_name: str = ''
     vehicle_thrusters: tuple = ()   # its thruster names, which the grid's thrusters name
+    # A campaign of several vehicles (`vehicles`): one campaign per vehicle, expanded in turn;
+    # the fields above are then the first one's.
+    parts: tuple = ()
+
+    @property
+    def vehicle_names(self) -> tuple:
+        """Return the names of the vehicles it flies ('' for the flight's default)."""
+        return tuple(p.vehicle_name for p in self.parts) if self.parts else (self.vehicle_name,)
 
     def __post_init__(self) -> None:
         """Check that no axis is empty and that names are unique."""
@@ -308,6 +325,8 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple,
     if unknown:
         raise ValueError(f'campaign: unknown keys {sorted(unknown)} (known: '
                          f'{sorted(CONFIG_KEYS)})')
+    if 'vehicles' in data:
+        return _several_vehicles(data, thruster_names, folder)
     vehicle = {}
     if 'vehicle' in data:
         from auv_fault_recovery.core.model import load_vehicle_config
@@ -390,6 +409,32 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple,
         description=str(data.get('description', '')), **vehicle)
 
 
+def _several_vehicles(data: Mapping, thruster_names: tuple,
+                      folder: Path | None) -> CampaignConfig:
+    """Return the campaign of a `vehicles` list: one part per entry (module docstring)."""
+    entries = data['vehicles']
+    if 'vehicle' in data:
+        raise ValueError('campaign: give either vehicle or vehicles, not both')
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f'campaign: vehicles must be a non-empty list, got {entries!r}')
+    base = {key: value for key, value in data.items() if key != 'vehicles'}
+    parts = []
+    for number, entry in enumerate(entries):
+        where = f'campaign: vehicles[{number}]'
+        if not isinstance(entry, Mapping) or 'vehicle' not in entry or \
+                set(entry) - VEHICLE_ENTRY_KEYS:
+            raise ValueError(f'{where}: an entry is {{vehicle: FILE[, thrusters, faults, '
+                             f'goals]}}, got {entry!r}')
+        try:
+            parts.append(campaign_config_from_dict({**base, **entry}, thruster_names, folder))
+        except ValueError as error:
+            raise ValueError(f'{where}: {error}') from None
+    names = [p.vehicle_name for p in parts]
+    if len(set(names)) != len(names):
+        raise ValueError(f'campaign: vehicles must be different vehicles, got {names}')
+    return dataclasses.replace(parts[0], parts=tuple(parts))
+
+
 def load_campaign_config(path: str | Path, thruster_names: tuple) -> CampaignConfig:
     """Load and validate a campaign YAML; errors name the file."""
     path = Path(path)
@@ -427,6 +472,8 @@ def expand(config: CampaignConfig, methods: tuple, thruster_names: tuple) -> lis
     """Return the campaign's scenarios in grid order (see the module docstring)."""
     if not methods:
         raise ValueError('campaign: no method to fly')
+    if config.parts:
+        return [spec for part in config.parts for spec in expand(part, methods, thruster_names)]
     thruster_names = config.vehicle_thrusters or thruster_names
     prefix = f'{config.vehicle_name}-' if config.vehicle_file else ''
     specs = []
