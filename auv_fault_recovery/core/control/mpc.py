@@ -20,14 +20,14 @@ Model (reduced horizontal model of the vehicle config, derived here, not hand-wr
   and the rotor speeds of the m modelled thrusters (the driven ones, whose commands are the
   decision variables, and the stuck ones, whose rotors follow their stuck command: a known
   force and moment). Each step of `model_dt_s` mirrors `rollout.simulate_step` on the (X, Y, N)
-  rows: the exact zero-order-hold rotor lag, thrust gain_j max_j |s_j| s_j through the (X, Y, N)
-  rows of B (gain = efficiency, negative when inverted), the semi-implicit Euler velocity step
-  with the damping implicit (diagonal M of (u, v, r), C_RB(nu) nu + C_A(nu_r) nu_r with nu_r the
-  velocity relative to a constant current, and the current's turning in the body, M_A nu_c_dot),
-  then the position with the old heading. Left out:
-  roll, pitch and heave (held level and at depth by the metacentric height and by the depth
-  hold of `rollout.hold_commands`, which `command` flies on the vertical thrusters), and M's
-  surge-pitch / sway-roll coupling (m z_g = 4.9 kg m against 147 kg). Measured
+  rows: the exact zero-order-hold rotor lag, thrust gain_j (a_j |s_j| s_j + b_j s_j^2) through
+  the (X, Y, N) rows of B (a, b the mean and half difference of the forward and reverse limits;
+  gain = efficiency, negative when inverted), the semi-implicit Euler velocity step with the
+  damping implicit (diagonal M of (u, v, r), C_RB(nu) nu + C_A(nu_r) nu_r, nu_r relative to a
+  constant current, the current's turning in the body, M_A nu_c_dot), then the position with the
+  old heading. It ASSUMES THE VEHICLE LEVEL AND AT ITS DEPTH: roll, pitch and heave are left out
+  (the vertical group holds them, `rollout.hold_commands`, with an attitude hold's roll and pitch
+  rows where the vehicle file has one), as is M's surge-pitch / sway-roll coupling. Measured
   (`prediction_error`, five cases from rest: surge_port dead to (3, 0) and (-2, 4) m,
   surge_starboard dead to (0, 3) m, surge_port at 50 % and stuck at 0.3 to (3, 0) m): over the
   15 s horizon the cold solution's prediction stays within 7 mm and 0.6 mrad of
