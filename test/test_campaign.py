@@ -61,7 +61,10 @@ def specs_of(data: dict) -> list:
 
 
 def test_default_campaign_is_the_issue_matrix() -> None:
-    config = load_campaign_config(bundled_config_path(), NAMES)
+    campaign = load_campaign_config(bundled_config_path(), NAMES)
+    # Each bundled vehicle (issue #29): the Girona 500 first, as before, then the BlueROV2.
+    assert campaign.vehicle_names == ('girona500', 'bluerov2_heavy')
+    config, heavy = campaign.parts
     assert [f.label for f in config.faults[:4]] == ['dead', 'partial 0.5', 'stuck 0.3',
                                                     'inverted']
     # Then issue #30's double faults, each skipped on the thruster its further fault names.
@@ -76,7 +79,14 @@ def test_default_campaign_is_the_issue_matrix() -> None:
     specs = expand(config, METHODS, NAMES)
     combinations = 4 * 3 + 2 + 3 + 2 + 2       # single faults x thrusters; double faults
     assert len(specs) == combinations * 2 * 3 * 2 * len(config.seeds) * len(METHODS)
-    assert len({s.scenario_id for s in specs}) == len(specs)
+    # The BlueROV2 Heavy: a front, a rear and a vertical thruster, its own double faults (none
+    # on a thruster of the grid, so none skipped).
+    assert [heavy.vehicle_thrusters[t] for t in heavy.thrusters] == \
+        ['h_front_starboard', 'h_rear_starboard', 'v_front_starboard']
+    assert [f.label for f in heavy.faults[:4]] == [f.label for f in config.faults[:4]]
+    both = expand(campaign, METHODS, NAMES)
+    assert len(both) == len(specs) + (4 + 4) * 3 * 2 * 3 * 2 * len(heavy.seeds) * len(METHODS)
+    assert len({s.scenario_id for s in both}) == len(both)
 
 
 def test_grid_order_puts_the_methods_of_a_scenario_together() -> None:

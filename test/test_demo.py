@@ -32,15 +32,16 @@ from auv_fault_recovery import demo
 from auv_fault_recovery.core.model import FaultState, load_default_vehicle
 from auv_fault_recovery.core.planning import plan_recovery, PlannerSettings, SearchSettings
 from auv_fault_recovery.core.sim import command_noise, initial_state, RolloutSetup
-from auv_fault_recovery.demo import analysis, comparison, figures, mission, processes, \
-    report_files, scenario, summary
+from auv_fault_recovery.demo import analysis, attitude, comparison, figures, mission, \
+    processes, report_files, scenario, summary
 import numpy as np
 import pytest
 from repo_paths import console_script
 
 RESULT = re.compile(r'^RESULT reached=(true|false) final_error_m=(\S+) detect_s=(\S+) '
                     r'plan_s=(\S+) selected=(\S+) isolated=(true|false) faults=(\S+) '
-                    r'infeasible=(true|false) fallback=(\S+)$')
+                    r'infeasible=(true|false) fallback=(\S+) max_tilt_deg=(\S+) '
+                    r'depth_error_m=(\S+)$')
 DEMO_TIMEOUT_S = 900.0
 FIGURES = ('fig3_final_positions.png', 'fig4_paths.png', 'fig5_commands.png',
            'closed_loop.png', 'comparison.png')
@@ -59,8 +60,8 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert lines, log
     match = RESULT.match(lines[-1])
     assert match, log
-    reached, final_error, detect_s, plan_s, selected, isolated, faults, infeasible, fallback = \
-        match.groups()
+    reached, final_error, detect_s, plan_s, selected, isolated, faults, infeasible, fallback, \
+        tilt, depth_error = match.groups()
     assert process.returncode == 0, log
     assert reached == 'true' and isolated == 'true', log
     assert (faults, infeasible, fallback) == ('surge_port:dead@4.5', 'false', 'none'), log
@@ -98,6 +99,21 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
         results['mock_parameters']['command_noise_std']
     with open(output / 'comparison.csv') as handle:
         assert [row['key'] for row in csv.DictReader(handle)] == ['a', 'b', 'c', 'd', 'e']
+    # Depth and attitude (#29): trajectory.csv has them, and RESULT's figures are its own,
+    # from the fault to the end of the recovery: the Girona 500 stays level and at depth.
+    with open(output / 'trajectory.csv') as handle:
+        trajectory = list(csv.DictReader(handle))
+    assert list(trajectory[0]) == list(attitude.TRAJECTORY_COLUMNS)
+    start, end = results['scenario']['fault_injected_s'], results['result']['plan_end_s']
+    flight = [{k: float(v) for k, v in row.items()} for row in trajectory
+              if start - 1e-9 <= float(row['sim_s']) <= end]
+    assert float(tilt) == pytest.approx(max(max(abs(r['roll_deg']), abs(r['pitch_deg']))
+                                            for r in flight), abs=5e-3)
+    assert float(depth_error) == pytest.approx(max(abs(r['z_m'] - 5.0) for r in flight),
+                                               abs=5e-4)
+    assert 0.0 < float(tilt) < 10.0 and 0.0 < float(depth_error) < 0.3, log
+    assert results['result']['max_tilt_deg'] == pytest.approx(float(tilt), abs=5e-3)
+    assert 'attitude and depth from the first fault to the end' in process.stdout
 
 
 # Report helpers, without ROS -----------------------------------------------------------
@@ -178,10 +194,12 @@ def test_result_line_format() -> None:
                                 'faults': ['surge_port:dead@4.5', 'sway:partial:0.5@9']})
     assert line == 'RESULT reached=true final_error_m=0.123 detect_s=0.200 plan_s=3.050 ' \
         'selected=2 isolated=true faults=surge_port:dead@4.5,sway:partial:0.5@9 ' \
-        'infeasible=false fallback=none'
+        'infeasible=false fallback=none max_tilt_deg=nan depth_error_m=nan'
     match = RESULT.match(summary.result_line({'reached': False, 'final_error_m': math.nan}))
     assert match and match.groups() == ('false', 'nan', 'nan', 'nan', 'none', 'false', 'none',
-                                        'false', 'none')
+                                        'false', 'none', 'nan', 'nan')
+    line = summary.result_line({'reached': True, 'max_tilt_deg': 12.345, 'depth_error_m': 0.1})
+    assert RESULT.match(line).groups()[-2:] == ('12.35', '0.100')
 
 
 def test_a_usage_error_still_ends_with_the_result_line(capsys) -> None:
@@ -564,6 +582,10 @@ def test_an_infeasible_set_ends_with_the_fallback_and_says_so(tmp_path: Path,
     assert 'recovery: INFEASIBLE at sim 5.00 s: infeasible: ' in out
     assert 'lost directions surge, sway, yaw' in out
     assert 'fallback flown: surface' in out and 'depth 5.00 m -> 0.0' in out
+    # Surfacing from 5 m to 0.05 m is a depth error of 4.95 m (the rows have no angles).
+    assert result['depth_error_m'] == pytest.approx(4.95) and match.group(11) == '4.950'
+    assert 'max tilt nan deg (largest |roll| or |pitch|), max depth error 4.950 m from the ' \
+        'start depth 5 m' in out
     assert 'NOT reached: the fault set is infeasible' in out
     assert mission.is_infeasible(record['statuses'][-1][2])
     assert not mission.is_infeasible({'state': 'failed', 'reason': 'planning error: x'})

@@ -20,7 +20,9 @@ method: share of the feasible scenarios that reached the goal at T, and that hel
 stricter criterion of core/recovery/closed_loop.py), final_error.png (final-error distribution
 per method), compute_time.png (histogram of the flights' CPU per method), summary.json and
 report.md (the figures, the per-method and per-class tables on both criteria with the
-budgets, and the worst scenarios with the command that replays each one in `make demo`).
+budgets, the tilt and depth error p95 per method and per class (results.csv's max_tilt_deg and
+max_depth_error_m, from the fault on), and the worst scenarios with the command that replays
+each one in `make demo`).
 Infeasible scenarios and scenarios that raised are counted apart and left out of the shares;
 a class whose fault sets cannot hold a position (holds_position false: stuck sway) is scored
 by the arrival on both criteria, and the tables say how many of its flights are.
@@ -327,6 +329,42 @@ def class_lines(rows, methods) -> list:
     return lines
 
 
+def attitude_by_class(rows) -> dict:
+    """
+    Return {(scenario class, method): (tilt p95 deg, depth error p95 m)} over the flown rows.
+
+    From the rows' max_tilt_deg and max_depth_error_m (each flight's largest tilt and depth
+    error from the fault on, core/recovery/closed_loop.py); a cell none of whose rows has either
+    figure is left out.
+    """
+    groups: dict = {}
+    for row in flown(rows):
+        groups.setdefault((row['scenario_class'], row['method']), []).append(row)
+    cells = {}
+    for key, mine in groups.items():
+        tilt = _percentile((as_float(row.get('max_tilt_deg', '')) for row in mine), 95)
+        depth = _percentile((as_float(row.get('max_depth_error_m', '')) for row in mine), 95)
+        if math.isfinite(tilt) or math.isfinite(depth):
+            cells[key] = (tilt, depth)
+    return cells
+
+
+def class_attitude_lines(rows, methods) -> list:
+    """Return the markdown table of tilt p95 · depth error p95 per class and method, or []."""
+    cells = attitude_by_class(rows)
+    if not cells:
+        return []
+    lines = ['| class | ' + ' | '.join(methods) + ' |', '|---|' + '---|' * len(methods)]
+    for scenario_class in sorted({c for c, _ in cells}):
+        texts = []
+        for method in methods:
+            tilt, depth = cells.get((scenario_class, method), (math.nan, math.nan))
+            texts.append('' if (scenario_class, method) not in cells else
+                         f'{_number(tilt, ".1f")} deg · {_number(depth)} m')
+        lines.append(f'| {scenario_class} | ' + ' | '.join(texts) + ' |')
+    return lines
+
+
 def write_report(rows, output: str | Path, title: str = 'recovery campaign',
                  wall_s: float | None = None) -> Path:
     """Write the figures, summary.json and report.md for `rows` to `output`; return report.md."""
@@ -355,16 +393,20 @@ def write_report(rows, output: str | Path, title: str = 'recovery campaign',
              f'HOLD_WINDOW_S, HOLD_SPEED_MPS); the flights whose fault set cannot hold (stuck '
              f'sway) are scored by the arrival on both ("by arrival"). CPU: everything the '
              f'method computed in the flight (plans, solves, control), p50 over its flights; '
-             f'compute: the wall time of its plan requests.', '',
+             f'compute: the wall time of its plan requests. Tilt and depth error: each '
+             "flight's largest |roll| or |pitch| and largest distance from its start depth, "
+             'from the fault on, p95 over its flights.', '',
              '| method | scenarios | success | held | by arrival | final error mean (m) | '
-             'p50 (m) | p95 (m) | CPU p50 (s) | compute p50 (s) | raised | infeasible | '
-             'budget |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             'p50 (m) | p95 (m) | tilt p95 (deg) | depth error p95 (m) | CPU p50 (s) | '
+             'compute p50 (s) | raised | infeasible | budget |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for method, s in summary.items():
         lines.append(f'| {method} | {s["count"]} | {_number(s["success"], ".1%")} | '
                      f'{_number(s["success_held"], ".1%")} | {s["arrival_only"]} | '
                      f'{_number(s["final_error_mean_m"])} | {_number(s["final_error_p50_m"])} '
-                     f'| {_number(s["final_error_p95_m"])} | {_number(s["cpu_p50_s"], ".2f")} | '
+                     f'| {_number(s["final_error_p95_m"])} | '
+                     f'{_number(s["max_tilt_deg_p95"], ".1f")} | '
+                     f'{_number(s["depth_error_m_p95"])} | {_number(s["cpu_p50_s"], ".2f")} | '
                      f'{_number(s["compute_p50_s"])} | {s["raised"]} | {s["infeasible"]} | '
                      f'{s["budget"]} |')
     lines += ['', f'Worst class margin, success(recovery) - max({", ".join(RIVALS)}) over '
@@ -372,6 +414,10 @@ def write_report(rows, output: str | Path, title: str = 'recovery campaign',
               f'{_number(margin_held)} (held)', '',
               '## Success per class (reached at T · held)', '']
     lines += class_lines(rows, methods)
+    attitude = class_attitude_lines(rows, methods)
+    if attitude:
+        lines += ['', '## Tilt and depth error per class (p95 over the flights, from the '
+                  'fault on: tilt deg · depth error m)', ''] + attitude
     lines += ['', '![success](success_heatmap.png)', '', '![held](held_heatmap.png)', '',
               '![final error](final_error.png)', '', '![CPU](compute_time.png)', '']
     focus = 'recovery' if 'recovery' in methods else None

@@ -34,7 +34,8 @@ One job per module:
   processes.py     the node processes and their environment (loopback, the domain id lock);
   observer.py      the demo's rclpy node: goal, fault injection, parameters, recordings;
   mission.py       the run: start-up, goal, fault, progress, its end;
-  analysis.py      the run's measurements: detection, planning, outcome, success;
+  attitude.py      the odometry rows, trajectory.csv's rows, the tilt and the depth error;
+  analysis.py      the run's measurements: detection, planning, outcome, success, attitude;
   comparison.py    the plan's candidates re-run and the comparison (a)-(e) under the mock's
                    conditions;
   figures.py       the figures;

@@ -28,6 +28,10 @@ Several faults (#30): the run's faults are record['injected_faults'] (mission.py
 when a report of thruster_faults first names its thruster at or after its start; isolated =
 true only when every one was. A record of the single-fault demo (record['fault_request'] with
 fault_thruster / fault_type / fault_value) reads as one fault.
+
+Attitude and depth (#29): max_tilt_deg and depth_error_m, from the first fault to the run's end
+(attitude.tilt_and_depth, what the campaign flights report), the depth error from the start
+depth (depth_reference_m, the depth the mission holds).
 """
 
 import math
@@ -35,6 +39,7 @@ import re
 from typing import Any, Sequence
 
 from auv_fault_recovery.core.model import FaultState
+from auv_fault_recovery.demo.attitude import tilt_and_depth
 from auv_fault_recovery.fault_injection import VALUED
 import numpy as np
 
@@ -241,6 +246,12 @@ def analyse_run(record: dict) -> dict:
         if reason and reason not in reasons:
             reasons.append(reason)
     result['replan_reasons'] = reasons
+    # Tilt and depth (#29) from the first fault to the run's end, as the campaigns measure them.
+    reference = record.get('start') or goal
+    result['depth_reference_m'] = float(reference[2]) if len(reference) > 2 else math.nan
+    result['max_tilt_deg'], result['depth_error_m'] = tilt_and_depth(
+        odometry, float(record.get('fault_injected_s', math.nan)), result['depth_reference_m'],
+        float(result.get('plan_end_s', result.get('mission_end_s', math.inf))))
     modes = record.get('modes', [])
     result['stopped_episodes'] = sum(1 for _, mode in modes if mode == 'stopped')
     within = result['final_error_m'] <= REACH_TOLERANCE_M

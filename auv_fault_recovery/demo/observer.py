@@ -18,13 +18,16 @@ The demo's observer: one rclpy node in a background executor thread, in a contex
 It publishes the goal, sets the mock vehicle's fault through its parameter service, reads every
 node's parameters, and records odometry, thruster faults, the recovery status and plans, the
 recovery path and the control mode, each with its sim time (the last odometry stamp) and wall
-time. Waits are condition-based: every message and a 50 ms timer notify the waiters.
+time; an odometry row holds the position, the body velocity and the attitude (attitude.py).
+Waits are condition-based: every message and a 50 ms timer notify the waiters.
 """
 
 import json
 import math
 import threading
 import time
+
+from auv_fault_recovery.demo.attitude import odometry_row
 
 
 class Observer:
@@ -47,7 +50,9 @@ class Observer:
         self.node = rclpy.create_node('recovery_demo', context=self.context)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.odometry: list = []        # (sim s, x, y, z, u, v) position NED, body velocity
+        # attitude.ODOMETRY_FIELDS: (sim s, x, y, z, u, v, roll, pitch, yaw), position NED m,
+        # body velocity FRD m/s, zyx Euler angles rad
+        self.odometry: list = []
         self.clock_samples: list = []   # (wall s, sim s), the last few seconds
         self.faults: list = []          # (sim s, wall s, FaultState)
         self.statuses: list = []        # (sim s, wall s, dict)
@@ -83,12 +88,11 @@ class Observer:
             self.condition.notify_all()
 
     def _on_odometry(self, msg) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        p = msg.pose.pose.position
-        v = msg.twist.twist.linear
+        row = odometry_row(msg)
+        stamp = row[0]
         wall = time.monotonic()
         with self.condition:
-            self.odometry.append((stamp, p.x, p.y, p.z, v.x, v.y))
+            self.odometry.append(row)
             self.sim_time = stamp
             self.clock_samples.append((wall, stamp))
             while len(self.clock_samples) > 2 and self.clock_samples[0][0] < wall - 5.0:

@@ -18,8 +18,9 @@ The demo's report files: results.json, plan.json, the CSV files and the figures,
 results.json holds the options, the scenario, every node's parameters, the seeds, the run's
 events and result, the plan (without its setpoints), the recomputation check and the comparison
 (with the conditions it was computed under); comparison.csv the comparison rows, candidates.csv
-the node's table, trajectory.csv the recorded odometry (sim s, x, y); the figures are
-figures.py's. The report folder's logs/ (the node logs) is written by processes.py.
+the node's table, trajectory.csv the recorded odometry (sim s, x, y, then z, m NED, and roll,
+pitch, yaw, deg: attitude.py); the figures are figures.py's. The report folder's logs/ (the
+node logs) is written by processes.py.
 """
 
 import csv
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from auv_fault_recovery.demo.analysis import recovery_plan
+from auv_fault_recovery.demo.attitude import TRAJECTORY_COLUMNS, trajectory_rows
 from auv_fault_recovery.demo.comparison import Analysis
 from auv_fault_recovery.demo.figures import figure_closed_loop, figure_commands, \
     figure_comparison, figure_final_positions, figure_paths
@@ -103,7 +105,8 @@ def write_report(output: Path, record: dict, result: dict, options: dict,
     results.json holds the options, the scenario, every node's parameters, the seeds, the run's
     events and result, the plan (without its setpoints), the recomputation check and the
     comparison; comparison.csv the comparison rows, candidates.csv the node's table,
-    trajectory.csv the recorded odometry (sim s, x, y).
+    trajectory.csv the recorded odometry (attitude.TRAJECTORY_COLUMNS: sim s, x, y, z m, roll,
+    pitch, yaw deg).
     """
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
@@ -135,8 +138,8 @@ def write_report(output: Path, record: dict, result: dict, options: dict,
         'result': result,
     }
     if len(odometry):
-        write_csv(output / 'trajectory.csv',
-                  [{'sim_s': t, 'x_m': x, 'y_m': y} for t, x, y in odometry])
+        write_csv(output / 'trajectory.csv', trajectory_rows(record['odometry']),
+                  TRAJECTORY_COLUMNS)
         files.append('trajectory.csv')
     if analysis is not None:
         plan = analysis.plan

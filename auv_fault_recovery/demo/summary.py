@@ -18,12 +18,16 @@ The demo's printed output: the tables, the summary of the run, the comparison an
 The last line the demo prints is always
   RESULT reached=<true|false> final_error_m=<m> detect_s=<s> plan_s=<s> selected=<rank>
   isolated=<true|false> faults=<spec,...> infeasible=<true|false> fallback=<action|none>
+  max_tilt_deg=<deg> depth_error_m=<m>
 (one line). detect_s: from the first fault to the first report naming one. isolated=false
 when the fault monitor did not isolate every fault (none isolated: the nominal controller flew
 the mission; detect_s, plan_s and selected are then nan, nan, none). faults: every injected
 fault as --add-fault writes it (THRUSTER:KIND[:VALUE]@SECONDS, mission time), comma-separated.
 infeasible=true: the fault set left the vehicle unsteerable and the recovery node flew its
-fallback, named by fallback= (infeasible_action: surface, hold_depth or stop).
+fallback, named by fallback= (infeasible_action: surface, hold_depth or stop). max_tilt_deg: the
+largest |roll| or |pitch| of the odometry from the first fault to the end, deg; depth_error_m:
+the largest distance of its depth from the start depth over the same span, m (attitude.py; nan
+without odometry after the fault).
 """
 
 import argparse
@@ -172,7 +176,9 @@ def result_line(result: dict) -> str:
             f'isolated={_flag(result.get("isolated"))} '
             f'faults={",".join(result.get("faults") or ()) or "none"} '
             f'infeasible={_flag(result.get("infeasible"))} '
-            f'fallback={result.get("fallback") or "none"}')
+            f'fallback={result.get("fallback") or "none"} '
+            f'max_tilt_deg={_num(result.get("max_tilt_deg"), ".2f")} '
+            f'depth_error_m={_num(result.get("depth_error_m"), ".3f")}')
 
 
 def fault_lines(record: dict, result: dict, names: tuple) -> list:
@@ -277,6 +283,10 @@ def print_summary(record: dict, result: dict, args: argparse.Namespace, names: t
     print(f'final distance to the goal: {_num(result["final_error_m"], ".3f")} m (mean '
           f'odometry over the last {FINAL_WINDOW_S:g} s of the {flown}; tolerance '
           f'{REACH_TOLERANCE_M:g} m): {outcome}')
+    print(f'attitude and depth from the first fault to the end (odometry): max tilt '
+          f'{_num(result.get("max_tilt_deg"), ".2f")} deg (largest |roll| or |pitch|), max '
+          f'depth error {_num(result.get("depth_error_m"), ".3f")} m from the start depth '
+          f'{_num(result.get("depth_reference_m"), "g")} m')
 
 
 def print_comparison(analysis, record: dict | None = None) -> None:
