@@ -23,8 +23,12 @@ own timers never wait on sim time). One tick, in order:
   1. the command: the nominal controller (core.nominal_control, all thrusters, toward the goal)
      until the first valid message on `thruster_setpoints`; from then on the last setpoint, or
      zeros once it is older than setpoint_timeout_s (sim time): `control_mode` says which
-     ('nominal', 'recovery', 'stopped'). Setting accept_setpoints false hands control back to
-     the nominal controller (setpoints are then ignored) until it is set true again;
+     ('nominal', 'recovery', 'stopped'). A vehicle with an attitude hold (vertical_autopilot)
+     flies its vertical group on the hold law at every step instead (rollout.hold_commands,
+     healthy, at the depth where the setpoints took over), as ArduSub levels a BlueROV2 in its
+     own fast loop: through the topic at 20 Hz with its latency the 1 cm metacentric height
+     rolled +-40 deg in the demo at 4x real time (issue #29). Setting accept_setpoints false
+     hands control back to the nominal controller (setpoints then ignored) until set true;
   2. each injected fault becomes active once the sim time reaches its start time (any number
      of faults, any times: fault_injection.py says how the shorthand fault_thruster /
      fault_type / fault_value / fault_start_time and the parallel arrays fault_thrusters /
@@ -57,14 +61,13 @@ activation publishes the sim time on `clock` and the control mode (latched), the
 on from where they stopped.
 """
 
-from dataclasses import replace
 from enum import StrEnum
 import math
 
 from auv_fault_recovery import conversions, fault_injection
 from auv_fault_recovery.core.control import NominalController
 from auv_fault_recovery.core.model import default_vehicle_config_path, dynamics, FaultState, \
-    load_vehicle_config, VehicleConfig
+    load_vehicle_config, perturbed_vehicle, VehicleConfig
 from auv_fault_recovery.core.sim import rollout
 from auv_fault_recovery.node_lifecycle import ManagedNode
 from auv_fault_recovery.node_main import spin_node
@@ -136,14 +139,8 @@ def _stamp(nanoseconds: int) -> Time:
 
 def truth_model(vehicle: VehicleConfig, damping_scale: float,
                 thrust_scale: float) -> VehicleConfig:
-    """Return the vehicle with its damping and its thrusters' max thrust scaled (mismatch)."""
-    if damping_scale == 1.0 and thrust_scale == 1.0:
-        return vehicle
-    return replace(
-        vehicle,
-        linear_damping=tuple(d * damping_scale for d in vehicle.linear_damping),
-        quadratic_damping=tuple(d * damping_scale for d in vehicle.quadratic_damping),
-        thrusters=tuple(t.with_thrust_scaled(thrust_scale) for t in vehicle.thrusters))
+    """Return the vehicle simulated: its damping and thrust scaled (perturbed_vehicle)."""
+    return perturbed_vehicle(vehicle, damping_scale=damping_scale, thrust_scale=thrust_scale)
 
 
 class MockVehicleNode(ManagedNode):
@@ -187,6 +184,9 @@ class MockVehicleNode(ManagedNode):
         self._fault_events: list = []           # [(start ns, the fault set from then on)]
         self._setpoint: np.ndarray | None = None
         self._setpoint_ns = 0
+        self._hold_depth = 0.0
+        self._autopilot = False
+        self._vertical = np.isin(np.arange(n), self.vehicle.indices_in_group('vertical'))
         self._mode = ControlMode.NOMINAL                # published at the activation
         self._apply_all()
 
@@ -260,6 +260,10 @@ class MockVehicleNode(ManagedNode):
           read_only=True)
         d('setpoint_timeout_s', 0.5, 'Sim seconds after the last thruster_setpoints message '
           'at which the commands drop to zero', float_range=(0.01, 60.0))
+        d('vertical_autopilot', True, 'For a vehicle with an attitude hold (its vehicle file): '
+          'the vertical thrusters fly the hold law at every step (the depth where setpoints '
+          'took over, level), as its autopilot would, and their setpoints are ignored; false: '
+          'the setpoints fly every thruster')
         d('accept_setpoints', True, 'Follow thruster_setpoints once they arrive; false: the '
           'nominal controller flies and setpoints are ignored (hands control back, e.g. once a '
           'fault is repaired)')
@@ -389,6 +393,9 @@ class MockVehicleNode(ManagedNode):
                              ('linear_velocity_noise_std', 'angular_velocity_noise_std')))
         if changed('setpoint_timeout_s'):
             self._timeout_ns = int(round(get('setpoint_timeout_s').value * 1e9))
+        if changed('vertical_autopilot'):
+            self._autopilot = bool(get('vertical_autopilot').value) and \
+                self.vehicle.attitude_hold.active
         if changed('accept_setpoints'):
             self._accept_setpoints = get('accept_setpoints').value
             if not self._accept_setpoints and self._setpoint is not None:
@@ -472,15 +479,25 @@ class MockVehicleNode(ManagedNode):
         if self._setpoint is None:
             self._set_mode(ControlMode.NOMINAL)
             return self._controller.command(self._measured, self._goal)
+        if self._mode == ControlMode.NOMINAL:
+            self._hold_depth = float(self._measured[2])     # where the setpoints took over
         if now_ns - self._setpoint_ns <= self._timeout_ns:
             self._set_mode(ControlMode.RECOVERY)
-            return self._setpoint
+            return self._autopilot_verticals(self._setpoint)
         if self._mode != ControlMode.STOPPED:
             self.get_logger().warn(
                 f'no thruster_setpoints for {(now_ns - self._setpoint_ns) * 1e-9:.2f} s '
-                '(sim): commanding zero thrust')
+                '(sim): commanding zero thrust' +
+                (' but the vertical hold (depth and level)' if self._autopilot else ''))
         self._set_mode(ControlMode.STOPPED)
-        return np.zeros(self.vehicle.thruster_count)
+        return self._autopilot_verticals(np.zeros(self.vehicle.thruster_count))
+
+    def _autopilot_verticals(self, command: np.ndarray) -> np.ndarray:
+        """Return the command, the verticals on the hold law with vertical_autopilot."""
+        if not self._autopilot:
+            return command
+        held = rollout.hold_commands(self.vehicle, self._healthy, self._measured, self._hold_depth)
+        return np.where(self._vertical, held, command)
 
     def _update_faults(self, now_ns: int) -> None:
         active = self._healthy

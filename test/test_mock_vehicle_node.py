@@ -484,3 +484,40 @@ def test_console_script_exits_0_on_sigint(vehicle, probe, real_time_factor,
     assert node.stop() == 0, node.log()
     assert 'Traceback' not in node.log()
     assert probe.wait_for_node_gone(node.name, STARTUP_TIMEOUT_S)
+
+
+@pytest.mark.parametrize('autopilot', [True, False])
+def test_a_vehicle_that_levels_flies_its_vertical_thrusters_itself(vehicle, probe,
+                                                                   autopilot) -> None:
+    # The BlueROV2 Heavy (an attitude hold in its file): under a surge setpoint with its
+    # verticals at 0, the mock's autopilot holds it level at every step (issue #29); without
+    # the autopilot the setpoint flies as given, and 1 cm of metacentric height tips it over.
+    from auv_fault_recovery.conversions import array_msg
+    from auv_fault_recovery.core.model import load_vehicle_config
+    from std_msgs.msg import Float64MultiArray
+    heavy = load_vehicle_config(REPO_ROOT / 'config' / 'bluerov2_heavy.yaml')
+    node = vehicle(vehicle_config=str(REPO_ROOT / 'config' / 'bluerov2_heavy.yaml'),
+                   vertical_autopilot=autopilot, **QUIET)
+    odometry = subscribe_odometry(probe, node)
+    commands = subscribe_thruster_state(probe, node)
+    setpoint = np.array([-0.5, -0.5, 0.5, 0.5, 0.0, 0.0, 0.0, 0.0])     # forward
+    publisher = probe.node.create_publisher(Float64MultiArray, node.topic('thruster_setpoints'),
+                                            10)
+    msg = array_msg(setpoint, heavy.thruster_names)
+    timer = probe.node.create_timer(0.01, lambda: publisher.publish(msg))
+    try:
+        assert commands.wait_for(lambda msgs: bool(msgs) and np.allclose(
+            msgs[-1].position[:4], setpoint[:4]), WAIT_S)
+        start = latest_stamp(odometry)
+        assert wait_for_sim_time(odometry, start + 5 * 1_000_000_000)
+    finally:
+        timer.cancel()
+        probe.node.destroy_timer(timer)
+    states = [odometry_state(m) for m in odometry.snapshot() if stamp_ns(m) >= start]
+    tilt = max(float(np.degrees(np.abs(dynamics.quaternion_to_euler(s[3:7])[:2]).max()))
+               for s in states)
+    vertical = np.array([m.position[4:] for m in commands.snapshot()[-100:]])
+    if autopilot:
+        assert tilt < 20.0 and np.abs(vertical).max() > 0.05, (tilt, vertical[-1])
+    else:
+        assert tilt > 45.0 and not np.any(vertical), (tilt, vertical[-1])

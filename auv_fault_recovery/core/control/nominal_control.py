@@ -17,7 +17,12 @@ The vehicle's normal go-to-point controller, and the fault-aware re-allocation b
 
 Control law (body frame FRD, the four controllable axes X, Y, Z, N; roll and pitch are left to
 the metacentric restoring moment, CoG 5 cm below CoB, except for a vehicle with an attitude
-hold, whose K and M rows are controlled too, toward zero roll and pitch):
+hold, whose K and M rows are controlled too, toward zero roll and pitch, by the vertical hold's
+own PD law: K = A_K d_roll, M = A_M d_pitch with the demands of vertical_hold.vertical_demands
+and A the vertical group's roll and pitch authority (N m at full command), so the vehicle is
+levelled as stiffly by this controller as by the hold everywhere else. A rate loop with the yaw
+loop's gains, which it had first, asked for 1 N m where the Munk moment of a 0.5 m/s cruise
+needs 10: the BlueROV2 Heavy pitched 56 deg on its way to a goal 5 m ahead):
   1. guidance: beyond `line_of_sight_radius` (horizontal distance to the goal) the vehicle heads
      for the goal (line of sight) and asks for surge only, cut by cos(heading error) so it turns
      before it speeds up; within the radius it holds the heading it had when it got there and
@@ -45,6 +50,7 @@ import math
 
 from auv_fault_recovery.core.model import dynamics, FaultState, VehicleConfig
 from auv_fault_recovery.core.model.validation import positive
+from auv_fault_recovery.core.sim.vertical_hold import vertical_demands
 import numpy as np
 
 CONTROLLED_AXES = (0, 1, 2, 5)
@@ -140,6 +146,11 @@ class NominalController:
         self._quadratic_damping = np.asarray(vehicle.quadratic_damping)[list(self._axes)]
         self._loop_gains = np.array([self.gains.velocity_gain] * 3 + [self.gains.yaw_rate_gain] *
                                     (3 if self._levels else 1))
+        if self._levels:
+            vertical = [j for j in vehicle.indices_in_group('vertical') if self.usable_mask[j]]
+            mean_thrust = 0.5 * (vehicle.max_thrust + vehicle.reverse_thrust)
+            rows = vehicle.thruster_allocation[list(ATTITUDE_AXES)][:, vertical]
+            self._attitude_authority = np.abs(rows * (gain * mean_thrust)[vertical]).sum(axis=1)
         self._held_heading: float | None = None
 
     @classmethod
@@ -214,13 +225,8 @@ class NominalController:
                                  g.max_yaw_rate))
         if not self._levels:
             return np.array([horizontal[0], horizontal[1], vertical, yaw_rate])
-        # Level: roll and pitch rates back to zero attitude, as the heading's, capped alike.
-        roll = math.atan2(rotation[2, 1], rotation[2, 2])
-        pitch = -math.asin(max(-1.0, min(1.0, rotation[2, 0])))
-        return np.array([horizontal[0], horizontal[1], vertical, yaw_rate,
-                         float(np.clip(-g.heading_gain * roll, -g.max_yaw_rate, g.max_yaw_rate)),
-                         float(np.clip(-g.heading_gain * pitch, -g.max_yaw_rate,
-                                       g.max_yaw_rate))])
+        # Level: zero roll and pitch rates; wrench() asks for the vertical hold's PD moments.
+        return np.array([horizontal[0], horizontal[1], vertical, yaw_rate, 0.0, 0.0])
 
     def wrench(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """
@@ -235,6 +241,9 @@ class NominalController:
         tau = self._mass * self._loop_gains * (desired - nu) + \
             (self._linear_damping + self._quadratic_damping * np.abs(desired)) * desired + \
             self._restoring(rotation)
+        if self._levels:
+            demands = vertical_demands(self.vehicle, state, goal[2])[1:]
+            tau[len(CONTROLLED_AXES):] = self._attitude_authority * demands
         return np.where(self._reachable, tau, 0.0)
 
     def _restoring(self, rotation: np.ndarray) -> np.ndarray:

@@ -216,15 +216,17 @@ def test_desired_velocity_respects_the_speed_limits() -> None:
     assert controller.desired_velocity(state, np.array([0.0, -10.0, 0.0]))[3] < 0.0
 
 
-def test_a_vehicle_with_an_attitude_hold_is_flown_level() -> None:
+@pytest.mark.parametrize('goal', [(3.0, 2.0), (5.0, 0.0)])
+def test_a_vehicle_with_an_attitude_hold_is_flown_level(goal) -> None:
     # The BlueROV2 Heavy (1 cm metacentric height) asks for zero roll and pitch too: it reaches
-    # the goal level; without the hold in its file the same controller rolls it over.
+    # the goal level; without the hold in its file the same controller rolls it over. 5 m
+    # ahead is a 0.5 m/s cruise, whose Munk moment pitched it 56 deg under a rate loop.
     import dataclasses
     from auv_fault_recovery.core.model import AttitudeHold, dynamics, load_vehicle_config
     from auv_fault_recovery.core.sim import initial_state, simulate_step
     from repo_paths import REPO_ROOT
     heavy = load_vehicle_config(REPO_ROOT / 'config' / 'bluerov2_heavy.yaml')
-    goal = np.array([3.0, 2.0, 5.0])
+    goal = np.array([*goal, 5.0])
     tilts, errors = [], []
     for vehicle in (heavy, dataclasses.replace(heavy, attitude_hold=AttitudeHold())):
         controller = NominalController(vehicle)
