@@ -283,6 +283,7 @@ class RecoveryNode(ManagedNode):
         """Configure: compile the rollout kernels (warm_up's work), then the node is ready."""
         self.get_logger().info('compiling the rollout kernels (tens of seconds on a cold numba '
                                'cache)')
+        self._report_state()        # 'warming up' on recovery/status until ready
         start = time.monotonic()
         self._compile_kernels()
         self.get_logger().info(f'rollout kernels ready in {time.monotonic() - start:.1f} s')
@@ -324,7 +325,12 @@ class RecoveryNode(ManagedNode):
         """Return the executive's status with the lifecycle state (and, not active, why idle)."""
         state = self.lifecycle_state
         payload['lifecycle_state'] = state
-        if state != 'active':
+        # Issue #29: a fault must never wait for a compilation; the node says it is not ready.
+        payload['warming_up'] = state == 'configuring'
+        if state == 'configuring':
+            payload['reason'] = (f'warming up: compiling or loading the rollout kernels for '
+                                 f'{self._vehicle.name} ({self._n} thrusters); not commanding')
+        elif state != 'active':
             faults = self._faults_seen
             payload['faults'] = [faults.kind(i) for i in range(self._n)]
             kinds = self._fault_kinds(faults)

@@ -364,6 +364,25 @@ def test_by_default_the_recovery_node_is_active_once_its_kernels_are_ready(
     assert [log.index(line) for line in order] == sorted(log.index(line) for line in order), log
 
 
+def test_the_recovery_node_says_it_is_warming_up_until_its_kernels_are_ready(
+        start, probe) -> None:
+    # Issue #29 item 6: while it compiles (or loads) its kernels, recovery/status says so.
+    from std_msgs.msg import String
+
+    recovery = start('recovery_node', autostart=False, **QUICK)
+    status = probe.subscribe(recovery.topic('recovery/status'), String, reliable(10, True))
+    assert change_state(probe, recovery, Transition.TRANSITION_CONFIGURE, WAIT_S)
+    assert status.wait_for(lambda msgs: any(json.loads(m.data)['lifecycle_state'] == 'inactive'
+                                            for m in msgs), WAIT_S), recovery.log()
+    seen = statuses(status)
+    warming = [i for i, s in enumerate(seen) if s['warming_up']]
+    ready = [i for i, s in enumerate(seen) if s['lifecycle_state'] == 'inactive']
+    assert warming and ready and warming[0] < ready[0], seen
+    assert seen[warming[0]]['reason'].startswith('warming up: ') and \
+        'girona500' in seen[warming[0]]['reason']
+    assert not any(s['warming_up'] for s in seen[ready[0]:])
+
+
 def test_ctrl_c_during_a_configure_asked_for_abandons_the_warm_up(
         start, probe, tmp_path: Path) -> None:
     """
