@@ -25,6 +25,11 @@ ahead of the node clock (when it runs) is dropped as a stamp from the future; st
 node_support.CLOCK_DISAGREEMENT_S from the node clock either way are warned about once (a wrong
 use_sim_time, or a /clock that is another vehicle's).
 
+The detector's tuning is one parameter per DetectorConfig field, range-checked as it is set (a
+bad value is refused with DetectorConfig's reason) and applied to the running detector.
+thrust_feedback_noise_std (N) defaults to -1: the vehicle file's thrust_feedback_noise_std,
+else 1 N; the value in use and where it came from are logged at start and on every change.
+
 Publishes `thruster_faults` (conversions.fault_state_to_msg: n x 3 rows of efficiency,
 stuck_command (NaN: not stuck), inverted (0/1); reliable + transient local, depth 1) at start,
 all healthy, and on every change; `/diagnostics` (diagnostic_msgs/DiagnosticArray, one status
@@ -132,7 +137,7 @@ class FaultMonitorNode(ManagedNode):
         self._ready = True
         self.get_logger().info(
             f'watching {self.vehicle.thruster_count} thrusters {list(self._names)} of '
-            f'{self.vehicle.name!r}: {self._detector.config}')
+            f'{self.vehicle.name!r}: {self._detector.config}; {self._noise_in_use()}')
 
     # Parameters ---------------------------------------------------------------------------
 
@@ -172,7 +177,14 @@ class FaultMonitorNode(ManagedNode):
         if not self._ready or not names & set(DETECTOR_PARAMETERS):
             return
         self._detector.config = self._config_from({})
-        self.get_logger().info(f'detector tuning now {self._detector.config}')
+        self.get_logger().info(f'detector tuning now {self._detector.config}; '
+                               f'{self._noise_in_use()}')
+
+    def _noise_in_use(self) -> str:
+        std, source = self._detector.feedback_noise
+        where = {'parameter': 'thrust_feedback_noise_std', 'vehicle': 'the vehicle file',
+                 'default': 'the default: neither the parameter nor the vehicle file sets it'}
+        return f'thrust-feedback noise {std:g} N ({where[source]})'
 
     # Input --------------------------------------------------------------------------------
 

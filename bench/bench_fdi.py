@@ -17,10 +17,12 @@ Benchmark of the thruster fault detector (core.fault_detection) on the core simu
 
 No ROS. The vehicle is core.rollout.simulate_step at the mock vehicle's defaults: 50 Hz,
 command noise 0.02 (added to the command before saturation), thrust feedback noise 1 N (the
-defaults of mock_vehicle_node's command_noise_std and thrust_noise_std). As in the mock
-vehicle, the detector is given the noisy command after saturation (what was sent to the
-drivers); with --unknown-command-noise it gets the command before the noise instead (harder:
-the noise then shows in the residual).
+defaults of mock_vehicle_node's command_noise_std and thrust_noise_std; the vehicle file's
+thrust_feedback_noise_std instead where it states one, which the detector then reads too). The
+thrust law is the vehicle file's: max_thrust |s| s forward, reverse_thrust |s| s in reverse (the
+core simulation's). As in the mock vehicle, the detector is given the noisy command after
+saturation (what was sent to the drivers); with --unknown-command-noise it gets the command
+before the noise instead (harder: the noise then shows in the residual).
 
 (a) latency: a dead thruster, each thruster in turn at random start times, while every thruster
     is commanded smoothly between 20 % and 100 % of full scale (command 0.2 .. the command
@@ -39,10 +41,12 @@ the noise then shows in the residual).
     is from the second fault to that report.
 
 Prints `BENCH fdi_latency_s_p95 <s>` (target <= 0.5), `BENCH fdi_false_alarms <count>`
-(target 0), `BENCH fdi_double_fault_isolation_share` (target >= 0.95), `BENCH
-fdi_double_fault_latency_s_p95` and the wall time, all on the Girona 500; then (a) and (b) on the
-BlueROV2 Heavy (or each --vehicle): `BENCH fdi_latency_s_p95_bluerov2_heavy`, `BENCH
-fdi_false_alarms_bluerov2_heavy` (the same targets, issue #29).
+(target 0), `BENCH fdi_peak_residual_ratio` (the largest |residual| / threshold of a healthy
+thruster in (b), guarded samples after the settling time: the false-alarm margin, < 1), `BENCH
+fdi_double_fault_isolation_share` (target >= 0.95), `BENCH fdi_double_fault_latency_s_p95` and
+the wall time, all on the Girona 500; then (a) and (b) on the BlueROV2 Heavy (or each
+--vehicle): `BENCH fdi_latency_s_p95_bluerov2_heavy`, `BENCH fdi_false_alarms_bluerov2_heavy`
+(the same targets, issue #29 item 5) and `BENCH fdi_peak_residual_ratio_bluerov2_heavy`.
 """
 
 import argparse
@@ -59,7 +63,7 @@ import numpy as np
 
 DT = 0.02                 # s, mock vehicle rate_hz 50
 COMMAND_NOISE = 0.02      # mock vehicle command_noise_std
-THRUST_NOISE = 1.0        # N, mock vehicle thrust_noise_std
+THRUST_NOISE = 1.0        # N, mock vehicle thrust_noise_std (unless the vehicle file states one)
 MIN_COMMAND = 0.2         # the target's "commands >= 20 % of full scale"
 BUNDLED_SECOND_VEHICLE = Path(__file__).resolve().parents[1] / 'config' / 'bluerov2_heavy.yaml'
 
@@ -74,6 +78,8 @@ class Plant:
         self.unknown_command_noise = unknown_command_noise
         self.state = rollout.initial_state(vehicle, position=position)
         self.faults = FaultState.healthy(vehicle.thruster_count)
+        stated = vehicle.thrust_feedback_noise_std
+        self.thrust_noise = THRUST_NOISE if stated is None else stated
 
     def step(self, command: np.ndarray) -> tuple:
         """Advance one step; return (command seen by the monitor, measured thrust N)."""
@@ -84,7 +90,7 @@ class Plant:
         self.state = rollout.simulate_step(self.vehicle, self.faults, self.state, noisy, DT)
         thrust = rollout.thruster_forces(self.vehicle, self.faults,
                                          self.state[dynamics.STATE_ROTOR_OFFSET:])
-        return sent, thrust + self.rng.normal(0.0, THRUST_NOISE, n)
+        return sent, thrust + self.rng.normal(0.0, self.thrust_noise, n)
 
 
 def command_profile(vehicle: VehicleConfig, rng: np.random.Generator):
@@ -261,6 +267,7 @@ def main() -> None:
           f'named a healthy thruster first')
     print(f'BENCH fdi_latency_s_p95 {percentile(latencies, 95):.3f}')
     print(f'BENCH fdi_false_alarms {nominal_alarms}')
+    print(f'BENCH fdi_peak_residual_ratio {peak:.2f}')
     print(f'BENCH fdi_double_fault_isolation_share {len(isolated) / len(double):.3f}')
     print(f'BENCH fdi_double_fault_latency_s_p95 {percentile(double, 95):.3f}')
     print(f'BENCH fdi_wall_s {wall:.1f}')
@@ -271,11 +278,12 @@ def main() -> None:
 
 def other_vehicle(vehicle: VehicleConfig, args) -> None:
     """
-    Print another vehicle's latency and false-alarm figures, its name as the BENCH suffix.
+    Print another vehicle's latency, false-alarm and margin figures, its name as BENCH suffix.
 
-    The same detector defaults, the same 1 N of thrust-feedback noise (the mock's default): its
-    thresholds are fractions of each thruster's maximum thrust, so a 40 N thruster's noise is a
-    larger share of them than a 90 N one's (issue #29 item 5).
+    The same detector defaults and the same thrust-feedback noise (the vehicle file's, else the
+    mock's 1 N): 1 N is a larger share of a 40 N thruster's range than of a 90 N one's, and
+    the detector raises its absolute threshold and guard to noise_sigmas filtered-noise standard
+    deviations where the fractions fall short (issue #29 item 5).
     """
     rng = np.random.default_rng(args.seed)
     latencies, pre_alarms, misisolations, watched = latency_trials(
@@ -288,6 +296,7 @@ def other_vehicle(vehicle: VehicleConfig, args) -> None:
           f'({distance:.0f} m), peak |residual| / threshold {peak:.2f}')
     print(f'BENCH fdi_latency_s_p95_{vehicle.name} {percentile(latencies, 95):.3f}')
     print(f'BENCH fdi_false_alarms_{vehicle.name} {alarms}')
+    print(f'BENCH fdi_peak_residual_ratio_{vehicle.name} {peak:.2f}')
 
 
 if __name__ == '__main__':

@@ -1,11 +1,14 @@
 # fault_monitor_node parameters (ros2 run ... --ros-args --params-file config/fault_monitor.yaml).
 # The same defaults are in auv_fault_recovery/core/fault_detection.py (DetectorConfig); a test
-# keeps the two in step. Thrust levels are fractions of each thruster's max thrust (90 N on
-# Girona 500, config/girona500.yaml); a command c gives |c| c of it (0.2 -> 0.04, 0.5 -> 0.25).
-# Tuned with bench/bench_fdi.py: 50 Hz samples, 1 N feedback noise and 0.02 command noise (the
-# mock vehicle's defaults); at these values a dead thruster at commands >= 0.2 is isolated in
-# 0.25 s (p95; target 0.5 s) and 10 min of nominal flight raise no alarm, the largest residual
-# of a healthy thruster reaching about half its threshold.
+# keeps the two in step. Thrust levels are fractions of each thruster's max (forward) thrust
+# (90 N on Girona 500, config/girona500.yaml); a command c gives |c| c of it (0.2 -> 0.04,
+# 0.5 -> 0.25), times reverse_thrust / max_thrust for c < 0 (0.78 on the BlueROV2 Heavy's
+# T200s). Tuned with bench/bench_fdi.py: 50 Hz samples, 1 N feedback noise and 0.02 command
+# noise (the mock vehicle's defaults); at these values a dead thruster at commands >= 0.2 is
+# isolated in 0.25 s (p95; target 0.5 s) and 10 min of nominal flight raise no alarm, the
+# largest residual of a healthy thruster reaching about half its threshold. doc/benchmarks.md
+# has the same figures on the BlueROV2 Heavy (51.5 N forward, 40.2 N reverse), where the same
+# 1 N is a larger share of the thrust and the noise floor (noise_sigmas) sets the thresholds.
 # Keyed `/**`: applies to the node whatever its namespace and name (`-r __ns:=/auv1`, launch's
 # namespace argument); a bare node name would apply only at the root.
 /**:
@@ -19,7 +22,8 @@
     # Absolute part of the residual threshold. 0.02 = 1.8 N: about 6 standard deviations of the
     # filtered 1 N feedback noise (0.31 N), and half the 0.04 that a dead thruster at command
     # 0.2 leaves (the target's lowest command). PX4's 0.2 (shared/REFERENCE.md) is its
-    # throttle guard (FD_ACT_MOT_THR), not a residual threshold: see `guard`.
+    # throttle guard (FD_ACT_MOT_THR), not a residual threshold: see `guard`. Raised to
+    # noise_sigmas filtered-noise standard deviations where that is more (below).
     residual_threshold: 0.02
     # Relative part, fraction of the expected thrust: tolerates a thrust-model mismatch up to
     # ~15 % (the mock vehicle's thrust_scale) and still sees a loss of ~25 % or more at full
@@ -36,7 +40,8 @@
     # Evidence only while the expected or the measured thrust is at least 3 % of max (command
     # ~0.17): just under the 0.04 of the target's command 0.2 (PX4's FD_ACT_MOT_THR is 0.2 of
     # throttle), and 8 filtered-noise standard deviations above zero, so that noise alone never
-    # opens it. Below it the evidence is held, neither grown nor reset.
+    # opens it. Below it the evidence is held, neither grown nor reset. Raised, like
+    # residual_threshold, to noise_sigmas filtered-noise standard deviations where that is more.
     guard: 0.03
     # A fault clears after 1 s of guarded time with the residual below half the threshold
     # (and the healthy model decisively better than the fault's): 5 rotor time constants, long
@@ -72,6 +77,25 @@
     # (18 December 2026). A refinement does not stop the recovery: the running plan is checked
     # against it (core/recovery/executive.py); at 0.005 it came 1 to 8 times a minute in those flights.
     stuck_update_tolerance: 0.005
+    # Standard deviation of each thruster's thrust feedback, N. -1.0 (any negative value): the
+    # vehicle file's thrust_feedback_noise_std, else 1 N (the mock vehicle's thrust_noise_std,
+    # on which the fractions above were tuned). 0: noise-free feedback, no floor.
+    thrust_feedback_noise_std: -1.0
+    # Floor of the absolute threshold and of the guard, in standard deviations of the
+    # low-passed feedback noise: sigma / max_thrust * sqrt(g / (2 - g)), g the filter gain per
+    # sample; 0.0997 under the root at 50 Hz and filter_time_constant_s 0.1, so 1 N of noise is
+    # 0.32 N filtered (the detector tracks the factor exactly, any sample rate, from 1 at a
+    # restart). The fractions above are absolute: 0.02 is 5.7 such deviations on a 90 N
+    # thruster but 3.3 on a T200's 51.5 N, where in bench_fdi's 10 min of nominal flight a
+    # healthy thruster's residual reached 0.96 of its threshold. At 4.5 (the floor 0.016 of
+    # max thrust on the Girona 500, below both fractions: nothing changes there; 0.028 = 1.42 N
+    # on the T200) one filtered sample of healthy noise exceeds the floor with probability
+    # 7e-6, and persistence_s asks for 5 in a row. bench_fdi on the BlueROV2 Heavy (seed 1):
+    # without the floor the peak residual was 0.96 of the threshold and the latency p95 0.29 s;
+    # at 4.0, 0.81 and 0.35 s; at 4.5, 0.72 and 0.44 s; at 5.0, 0.63 and 0.71 s (a dead T200 at
+    # reverse command 0.2 leaves 1.61 N, 1.29 N above the relative part: 4.1 filtered
+    # deviations). No false alarm at any of them (21 December 2026).
+    noise_sigmas: 4.5
     # /diagnostics period, s of the node clock: the 1 Hz of the topic contract. Read-only.
     diagnostics_period_s: 1.0
     # A healthy thruster that gave no evidence (expected and measured thrust below `guard`, or no

@@ -427,6 +427,28 @@ def test_parameters_validated_in_range_and_applied(start, probe) -> None:
     assert monitor.stop() == 0
 
 
+def test_the_feedback_noise_comes_from_the_vehicle_file_or_the_parameter(
+        start, probe, tmp_path) -> None:
+    """The vehicle file's noise unless the parameter sets one; bad values refused with a reason."""
+    girona = (REPO_ROOT / 'config' / 'girona500.yaml').read_text()
+    vehicle_file = tmp_path / 'girona_noisy_feedback.yaml'
+    vehicle_file.write_text(girona + '\nthrust_feedback_noise_std: 0.5\n')
+    monitor = start(use_sim_time=True, vehicle_config=str(vehicle_file))
+    assert probe.wait_for(lambda: 'thrust-feedback noise 0.5 N (the vehicle file)'
+                          in monitor.log(), WAIT_S), monitor.log()
+    for name, bad in (('thrust_feedback_noise_std', -2.0), ('thrust_feedback_noise_std', 2e3),
+                      ('noise_sigmas', -0.5), ('noise_sigmas', 25.0)):
+        [rejected] = set_parameters(probe, monitor.name, **{name: bad})
+        assert not rejected.successful and name in rejected.reason, (name, bad)
+    [accepted] = set_parameters(probe, monitor.name, thrust_feedback_noise_std=2.0)
+    assert accepted.successful, accepted.reason
+    assert 'thrust-feedback noise 2 N (thrust_feedback_noise_std)' in monitor.log()
+    [back] = set_parameters(probe, monitor.name, thrust_feedback_noise_std=-1.0)
+    assert back.successful, back.reason
+    assert monitor.log().count('thrust-feedback noise 0.5 N (the vehicle file)') == 2
+    assert monitor.stop() == 0
+
+
 def test_sigint_exits_with_code_zero_while_busy(start, probe) -> None:
     monitor = start(use_sim_time=True)
     driver = SyntheticVehicle(probe, monitor.namespace, wandering_commands(seed=4), seed=4)

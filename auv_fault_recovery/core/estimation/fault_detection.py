@@ -26,30 +26,34 @@ shared/REFERENCE.md):
      R / F for s_k < 0 (R the reverse thrust: a propeller pushes less in reverse);
   2. the expected and measured (m_k = f_k / F) thrusts are low-passed (first order, time constant
      `filter_time_constant_s`, exact for any dt); the filtered residual is r = m_bar - e_bar;
-  3. guard: evidence is updated only while max(|e_bar|, |m_bar|) >= q `guard` (commanded
-     enough, or producing thrust nobody asked for); otherwise it is held, neither grown nor
-     reset;
-  4. test: |r| > q `residual_threshold` + `relative_threshold` |e_bar| + `timing_tolerance_s`
-     |de/dt|_bar. The absolute part sees a dead thruster at low command; the relative part
-     tolerates thrust-model mismatch, which grows with the thrust; the last tolerates commands
-     and feedback paired a sample off in time (a residual of about delta |de/dt|). The noise
-     factor q = max(1, `noise_sigmas` sigma_f / `residual_threshold`) keeps the absolute part
-     at least `noise_sigmas` standard deviations sigma_f of the filtered feedback noise, and
-     the guard the same 1.5 times above it: sigma_f = (sigma / F) sqrt(v), sigma the
+  3. guard: evidence is updated only while max(|e_bar|, |m_bar|) >= max(`guard`, N)
+     (commanded enough, or producing thrust nobody asked for); otherwise it is held, neither
+     grown nor reset;
+  4. test: |r| > max(`residual_threshold`, N) + `relative_threshold` |e_bar| +
+     `timing_tolerance_s` |de/dt|_bar. The absolute part sees a dead thruster at low command;
+     the relative part tolerates thrust-model mismatch, which grows with the thrust; the last
+     tolerates commands and feedback paired a sample off in time (a residual of about
+     delta |de/dt|). The noise floor N = `noise_sigmas` sigma_f keeps the absolute part and
+     the guard above the filtered feedback noise: sigma_f = (sigma / F) sqrt(v), sigma the
      thrust-feedback noise (N; `thrust_feedback_noise_std`, else the vehicle file's, else
-     DEFAULT_THRUST_FEEDBACK_NOISE_STD) and v the filter's variance gain for white noise,
-     v_k = (1 - g)^2 v_{k-1} + g^2 (1 at a restart; g/(2 - g) = 0.0997 at 50 Hz and 0.1 s).
-     The fractions were tuned on the Girona 500 (1 N on 90 N: sigma_f = 0.0035, 0.02 is 5.7
-     sigma_f, q = 1); with the same 1 N on a T200's 40.2 N, 0.02 would be 2.5 sigma_f and the
-     guard 3.8, so noise alone would open the guard and cross the threshold (peak
-     |r| / threshold 1.00 in bench_fdi's nominal flight): there q = 1.96;
+     DEFAULT_THRUST_FEEDBACK_NOISE_STD) and v the filter's variance gain on white noise,
+     v_k = (1 - g_f)^2 v_{k-1} + g_f^2 with the filter's gain g_f (1 at a restart, when the
+     filters hold one raw sample; g_f / (2 - g_f) = 0.0997 at 50 Hz and 0.1 s). The fractions
+     were tuned on the Girona 500, where 1 N on 90 N gives sigma_f = 0.0035: 0.02 is 5.7
+     sigma_f and the guard 8.5, above the floor 4.5 sigma_f = 0.016, which changes nothing
+     there. On a T200 (51.5 N) the same 1 N gives sigma_f = 0.0061: 0.02 is 3.3 sigma_f, and in
+     bench_fdi's nominal flight a healthy thruster's residual reached 0.96 of its threshold.
+     The floor raises the absolute part to 0.028 (1.42 N), and that peak to 0.72; the price:
+     a dead T200 held at reverse command 0.2 (1.61 N, 1.29 N of it above the relative part)
+     is isolated only once |c| >= 0.21 (bench_fdi's latency p95 0.29 -> 0.44 s);
   5. persistence: a thruster is isolated (faulty) once the test has failed for `persistence_s`
      of guarded time; one that passes the test before that is healthy again;
   6. estimation, from the raw samples since the test first failed (exponential forgetting with
      time constant `estimation_window_s`), by least squares with a BIC penalty among dead
      (m = 0), partial (m = k e, 0 < k < 1), inverted (m = -k e) and stuck (m = b whatever the
-     command: stuck at command sign(b) sqrt(|b|), b the level of the samples taken once the
-     rotor has settled, and reported only once there are such samples). At isolation the
+     command: stuck at command sign(b) sqrt(|b| / T), T = 1 for b >= 0, R / F below, b the
+     level of the samples taken once the rotor has settled, and reported only once there are
+     such samples). At isolation the
      report is dead unless a scaled model, and then stuck, is decisively better
      (DECISIVE_BIC); afterwards the report changes kind on decisive evidence, or value by more
      than `update_tolerance` (a stuck command: `stuck_update_tolerance`), once the change has
@@ -142,11 +146,10 @@ CONFIG_RANGES = {
     'stuck_update_tolerance': (0.0, 1.0, 'change of an estimated stuck command that republishes '
                                'a stuck fault'),
     'thrust_feedback_noise_std': (-1.0, 1000.0, 'standard deviation of the thrust feedback, N; '
-                                  'negative: the vehicle file\'s, else '
+                                  'negative: as the vehicle file states, else '
                                   f'{DEFAULT_THRUST_FEEDBACK_NOISE_STD:g} N'),
-    'noise_sigmas': (0.0, 20.0, 'the absolute threshold is at least this many standard '
-                     'deviations of the filtered feedback noise (the guard 1.5 times more); 0: '
-                     'no noise floor'),
+    'noise_sigmas': (0.0, 20.0, 'the absolute threshold and the guard are at least this many '
+                     'standard deviations of the low-passed thrust-feedback noise; 0: no floor'),
 }
 
 
@@ -155,10 +158,10 @@ class DetectorConfig:
     """
     Tuning of the detector; every threshold is a fraction of the thruster's max thrust.
 
-    The absolute threshold and the guard are raised on a thruster whose filtered feedback noise
-    is more than residual_threshold / noise_sigmas of its max thrust (step 4 of the module
-    docstring): the same defaults hold on a 40 N and a 90 N thruster. thrust_feedback_noise_std
-    is in N, negative for "the vehicle file's, else DEFAULT_THRUST_FEEDBACK_NOISE_STD".
+    Except two: thrust_feedback_noise_std, N (negative: the vehicle file's, else
+    DEFAULT_THRUST_FEEDBACK_NOISE_STD), and noise_sigmas, the floor of the absolute threshold
+    and the guard in standard deviations of that noise once low-passed (steps 3 and 4 of the
+    module docstring): so that the same defaults hold on a 51.5 N and a 90 N thruster.
     The defaults are tuned with bench/bench_fdi.py (50 Hz samples, 1 N feedback noise, command
     noise 0.02) and repeated, with their reasons, in config/fault_monitor.yaml.
     """
@@ -177,7 +180,7 @@ class DetectorConfig:
     update_tolerance: float = 0.1
     stuck_update_tolerance: float = 0.005
     thrust_feedback_noise_std: float = -1.0
-    noise_sigmas: float = 5.0
+    noise_sigmas: float = 4.5
 
     def __post_init__(self) -> None:
         """Check every field is a finite number in its range; raise ValueError otherwise."""
@@ -245,7 +248,7 @@ class _Sums:
         return max(self.smm - 2.0 * level * self.sm + level * level * self.w, 0.0)
 
     def fits(self, thrust_low: float, thrust_high: float, command_low: float,
-             command_high: float, noise_variance: float, reverse_ratio: float = 1.0) -> tuple:
+             command_high: float, noise_variance: float, reverse_ratio: float) -> tuple:
         """
         Return ({kind: (BIC score in RSS units, value)}, noise variance) of the fault models.
 
@@ -327,15 +330,14 @@ class FaultDetector:
         self._n = n
         self._max_thrust = np.asarray(vehicle.max_thrust, dtype=float)
         reverse = np.asarray(vehicle.reverse_thrust, dtype=float)
-        # Normalised thrust at rotor speed -1 is -R / F; None on a symmetric vehicle, which then
-        # takes exactly the arithmetic it took before the reverse limit existed.
-        self._reverse_ratio = None if vehicle.symmetric_thrust else reverse / self._max_thrust
+        # R / F: the normalised thrust at rotor speed -1 is -R / F. Exactly 1.0 on a symmetric
+        # thruster, where every product and quotient with it below is exact: the same bits as
+        # before the reverse limit existed.
+        self._reverse_ratio = reverse / self._max_thrust
         self._plausible_thrust = PLAUSIBLE_THRUST_FACTOR * np.maximum(self._max_thrust, reverse)
         self._command_min = np.asarray(vehicle.command_min, dtype=float)
         self._command_max = np.asarray(vehicle.command_max, dtype=float)
-        self._thrust_low = -np.abs(np.minimum(self._command_min, 0.0)) ** 2
-        if self._reverse_ratio is not None:
-            self._thrust_low = self._reverse_ratio * self._thrust_low
+        self._thrust_low = -self._reverse_ratio * np.abs(np.minimum(self._command_min, 0.0)) ** 2
         self._thrust_high = np.maximum(self._command_max, 0.0) ** 2
         self._tau = float(vehicle.thruster_time_constant)
         self._evidence = [_Evidence(SETTLED_TIME_CONSTANTS * self._tau) for _ in range(n)]
@@ -358,8 +360,8 @@ class FaultDetector:
         self._resolve_noise()
 
     @property
-    def thrust_feedback_noise_std(self) -> tuple:
-        """Return (the thrust-feedback noise std in use, N; 'parameter', 'vehicle' or 'default')."""
+    def feedback_noise(self) -> tuple:
+        """Return (the thrust-feedback noise std in use, N; 'parameter', 'vehicle', 'default')."""
         return self._noise_std, self._noise_source
 
     @property
@@ -453,8 +455,7 @@ class FaultDetector:
             self._restarts += dt is not None
             if dt is None or dt < 0.0:
                 self._last_evidence = np.full(self._n, time)
-            level = np.abs(measured_n) if self._reverse_ratio is None else \
-                np.abs(measured_n) / np.where(measured_n >= 0.0, 1.0, self._reverse_ratio)
+            level = np.abs(measured_n) / np.where(measured_n >= 0.0, 1.0, self._reverse_ratio)
             self._rotor = np.clip(np.sign(measured_n) * np.sqrt(level),
                                   self._command_min, self._command_max)
             self._expected = dynamics.thrust_from_rotor_speed(self._rotor, 1.0,
@@ -473,9 +474,8 @@ class FaultDetector:
         self._filter_variance = (1.0 - gain) ** 2 * self._filter_variance + gain ** 2
         # |de/dt| of the predicted thrust: a timing error of delta gives a residual of about
         # delta |de/dt| (e = T |s| s, ds/dt = (c - s) / tau).
-        rate = 2.0 * np.abs(self._rotor) * np.abs(command - self._rotor) / self._tau
-        if self._reverse_ratio is not None:
-            rate = np.where(self._rotor >= 0.0, 1.0, self._reverse_ratio) * rate
+        rate = np.where(self._rotor >= 0.0, 1.0, self._reverse_ratio) * 2.0 * \
+            np.abs(self._rotor) * np.abs(command - self._rotor) / self._tau
         self._rate = self._rate + gain * (rate - self._rate)
         if time < self._settle_until:
             return False   # the prediction is still converging from its start
@@ -546,22 +546,20 @@ class FaultDetector:
             self._noise_std, self._noise_source = DEFAULT_THRUST_FEEDBACK_NOISE_STD, 'default'
         self._noise_fraction = self._noise_std / self._max_thrust    # per sample, normalised
 
-    def _noise_factor(self, i: int) -> float:
-        """Return q >= 1: how far the absolute threshold and the guard are raised for noise."""
-        cfg = self._config
-        floor = cfg.noise_sigmas * float(self._noise_fraction[i]) * \
+    def _noise_floor(self, i: int) -> float:
+        """Return noise_sigmas standard deviations of the thruster's filtered feedback noise."""
+        return self._config.noise_sigmas * float(self._noise_fraction[i]) * \
             math.sqrt(self._filter_variance)
-        return max(1.0, floor / cfg.residual_threshold)
 
     def _threshold(self, i: int) -> float:
         cfg = self._config
-        return cfg.residual_threshold * self._noise_factor(i) + \
+        return max(cfg.residual_threshold, self._noise_floor(i)) + \
             cfg.relative_threshold * abs(float(self._expected[i])) + \
             cfg.timing_tolerance_s * float(self._rate[i])
 
     def _guard_active(self, i: int) -> bool:
         level = max(abs(float(self._expected[i])), abs(float(self._measured[i])))
-        return level >= self._config.guard * self._noise_factor(i)
+        return level >= max(self._config.guard, self._noise_floor(i))
 
     def _step_thruster(self, i: int, time: float, dt: float, expected: float,
                        measured: float, decay: float) -> bool:
@@ -626,7 +624,7 @@ class FaultDetector:
         evidence = self._evidence[i]
         if published.kind == 'stuck':
             b = abs(published.value) * published.value
-            if b < 0.0 and self._reverse_ratio is not None:
+            if b < 0.0:
                 b = float(self._reverse_ratio[i]) * b
             rss_fault = evidence.sums.rss_constant(b)
         else:
@@ -709,8 +707,7 @@ class FaultDetector:
         scores, variance = self._evidence[i].sums.fits(
             float(self._thrust_low[i]), float(self._thrust_high[i]),
             float(self._command_min[i]), float(self._command_max[i]),
-            float(self._noise_variance[i]),
-            1.0 if self._reverse_ratio is None else float(self._reverse_ratio[i]))
+            float(self._noise_variance[i]), float(self._reverse_ratio[i]))
         self._scores[i] = (scores, variance)
         kind = min(scores, key=lambda name: scores[name][0])
         return _Estimate(kind, scores[kind][1])
