@@ -185,7 +185,6 @@ class MockVehicleNode(ManagedNode):
         self._setpoint: np.ndarray | None = None
         self._setpoint_ns = 0
         self._hold_depth = 0.0
-        self._autopilot = False
         self._vertical = np.isin(np.arange(n), self.vehicle.indices_in_group('vertical'))
         self._mode = ControlMode.NOMINAL                # published at the activation
         self._apply_all()
@@ -260,10 +259,9 @@ class MockVehicleNode(ManagedNode):
           read_only=True)
         d('setpoint_timeout_s', 0.5, 'Sim seconds after the last thruster_setpoints message '
           'at which the commands drop to zero', float_range=(0.01, 60.0))
-        d('vertical_autopilot', True, 'For a vehicle with an attitude hold (its vehicle file): '
-          'the vertical thrusters fly the hold law at every step (the depth where setpoints '
-          'took over, level), as its autopilot would, and their setpoints are ignored; false: '
-          'the setpoints fly every thruster')
+        d('vertical_autopilot', True, 'A vehicle with an attitude hold flies its verticals on '
+          'the hold law at every step (depth where setpoints took over, level), as its '
+          'autopilot would, ignoring their setpoints; false: setpoints fly every thruster')
         d('accept_setpoints', True, 'Follow thruster_setpoints once they arrive; false: the '
           'nominal controller flies and setpoints are ignored (hands control back, e.g. once a '
           'fault is repaired)')
@@ -276,8 +274,9 @@ class MockVehicleNode(ManagedNode):
           float_range=(0.0, 1.0))
         d('angular_velocity_noise_std', 0.002, 'Odometry angular velocity noise std, rad/s',
           float_range=(0.0, 1.0))
-        d('thrust_noise_std', 1.0, 'Noise std of the measured thrust (thruster_state effort), N',
-          float_range=(0.0, 100.0))
+        d('thrust_noise_std', -1.0, 'Noise std of the measured thrust (thruster_state effort), '
+          "N; negative: the vehicle file's thrust_feedback_noise_std, else 1 N",
+          float_range=(-1.0, 100.0))
         d('fault_thruster', -1, f'Index of the thruster to break, 0..{n - 1} '
           f'{self.vehicle.thruster_names}; -1 = none. The single-fault shorthand: one more '
           'fault beside the arrays (fault_thrusters ...), on another thruster',
@@ -387,6 +386,9 @@ class MockVehicleNode(ManagedNode):
             self._current = current if np.any(current) else None
         if changed(*NOISE_PARAMETERS):
             self._noise = {name: get(name).value for name in NOISE_PARAMETERS}
+            stated = self.vehicle.thrust_feedback_noise_std     # what the fault monitor reads
+            if self._noise['thrust_noise_std'] < 0.0:
+                self._noise['thrust_noise_std'] = 1.0 if stated is None else stated
             self._covariances = tuple(
                 np.diag(np.repeat([self._noise[a] ** 2, self._noise[b] ** 2], 3)).ravel()
                 for a, b in (('position_noise_std', 'orientation_noise_std'),
@@ -486,9 +488,8 @@ class MockVehicleNode(ManagedNode):
             return self._autopilot_verticals(self._setpoint)
         if self._mode != ControlMode.STOPPED:
             self.get_logger().warn(
-                f'no thruster_setpoints for {(now_ns - self._setpoint_ns) * 1e-9:.2f} s '
-                '(sim): commanding zero thrust' +
-                (' but the vertical hold (depth and level)' if self._autopilot else ''))
+                f'no thruster_setpoints for {(now_ns - self._setpoint_ns) * 1e-9:.2f} s (sim): '
+                f'commanding zero thrust{" but the vertical hold" if self._autopilot else ""}')
         self._set_mode(ControlMode.STOPPED)
         return self._autopilot_verticals(np.zeros(self.vehicle.thruster_count))
 

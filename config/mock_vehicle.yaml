@@ -40,6 +40,10 @@
     # Follow thruster_setpoints once they arrive; false hands control back to the nominal
     # controller (setpoints ignored), as an operator would once a fault is repaired.
     accept_setpoints: true
+    # A vehicle with an attitude hold in its file (the BlueROV2 Heavy) flies its vertical
+    # thrusters on the hold law at every step, as ArduSub levels it in its own fast loop; the
+    # Girona 500 has none, and this changes nothing for it.
+    vertical_autopilot: true
     # The paper adds Gaussian noise to the thruster inputs (Sec. IV-C) without stating sigma
     # (shared/REFERENCE.md). 0.02 = 2 % of full scale: 3 sigma = 0.06, well below the 20 % commands
     # at which a dead thruster must be detected, but large enough that a saturated sway thruster
@@ -53,8 +57,10 @@
     orientation_noise_std: 0.002
     linear_velocity_noise_std: 0.005
     angular_velocity_noise_std: 0.002
-    # Thrust feedback noise: 1 N = 1.1 % of the 90 N full thrust [COLA2 force limits]; ours.
-    thrust_noise_std: 1.0
+    # Thrust feedback noise, N; -1: the vehicle file's thrust_feedback_noise_std, else 1 N
+    # (1.1 % of the Girona's 90 N full thrust [COLA2 force limits]; ours), as the fault monitor
+    # assumes it.
+    thrust_noise_std: -1.0
 
     # Fault injection (at run time: ros2 param set /mock_vehicle_node fault_thruster 0, then
     # fault_type dead). Thruster order: 0 surge_port, 1 surge_starboard, 2 heave_bow,

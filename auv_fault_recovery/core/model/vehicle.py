@@ -71,8 +71,9 @@ class ThrusterSpec:
     command_max: float
     max_thrust: float      # N at a normalised rotor speed of +1 (forward)
     group: str             # 'horizontal' (policy-driven) or 'vertical' (depth hold)
-    # N at a rotor speed of -1; None: the same as max_thrust. A propeller pushes less in
-    # reverse (a T200 at 16 V: 51.5 N forward, 40.2 N reverse), so the two may differ.
+    # N at a rotor speed of -1; None: the same as max_thrust (kept None, so that a replace()
+    # of max_thrust keeps the thruster symmetric). A propeller pushes less in reverse (a T200
+    # at 16 V: 51.5 N forward, 40.2 N reverse), so the two may differ.
     reverse_thrust: float | None = None
 
     def __post_init__(self) -> None:
@@ -92,9 +93,8 @@ class ThrusterSpec:
                 f'{prefix}.command_limits: need -1 <= min <= 0 <= max <= 1 and min < max, got '
                 f'[{self.command_min}, {self.command_max}]')
         _number(self.max_thrust, f'{prefix}.max_thrust', strictly_positive=True)
-        if self.reverse_thrust is None:
-            object.__setattr__(self, 'reverse_thrust', float(self.max_thrust))
-        _number(self.reverse_thrust, f'{prefix}.reverse_thrust', strictly_positive=True)
+        if self.reverse_thrust is not None:
+            _number(self.reverse_thrust, f'{prefix}.reverse_thrust', strictly_positive=True)
         if self.group not in THRUSTER_GROUPS:
             raise ValueError(f'{prefix}.group: must be one of {THRUSTER_GROUPS}, got '
                              f'{self.group!r}')
@@ -102,7 +102,8 @@ class ThrusterSpec:
     def with_thrust_scaled(self, factor: float) -> 'ThrusterSpec':
         """Return this thruster with both thrust limits times `factor` (a weaker rotor)."""
         return replace(self, max_thrust=self.max_thrust * factor,
-                       reverse_thrust=self.reverse_thrust * factor)
+                       reverse_thrust=None if self.reverse_thrust is None else
+                       self.reverse_thrust * factor)
 
 
 @dataclass(frozen=True)
@@ -258,7 +259,8 @@ class VehicleConfig:
     @cached_property
     def reverse_thrust(self) -> np.ndarray:
         """Return each thruster's thrust magnitude at full reverse rotor speed (-1), N."""
-        return _read_only(np.array([t.reverse_thrust for t in self.thrusters], dtype=float))
+        return _read_only(np.array([t.max_thrust if t.reverse_thrust is None else t.reverse_thrust
+                                    for t in self.thrusters], dtype=float))
 
     @cached_property
     def symmetric_thrust(self) -> bool:

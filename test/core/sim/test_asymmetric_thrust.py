@@ -83,6 +83,12 @@ def test_the_thrust_law_and_its_inverse_use_the_limit_of_the_rotor_direction() -
 def test_a_weaker_rotor_scales_both_limits() -> None:
     thruster = HEAVY.thrusters[0].with_thrust_scaled(0.5)
     assert (thruster.max_thrust, thruster.reverse_thrust) == (FORWARD / 2, REVERSE / 2)
+    # A thruster without a reverse limit stays symmetric, scaled or replaced.
+    symmetric = GIRONA.thrusters[0]
+    for changed in (symmetric.with_thrust_scaled(0.5),
+                    dataclasses.replace(symmetric, max_thrust=45.0)):
+        vehicle = dataclasses.replace(GIRONA, thrusters=(changed, *GIRONA.thrusters[1:]))
+        assert vehicle.symmetric_thrust and vehicle.reverse_thrust[0] == changed.max_thrust
 
 
 @pytest.mark.parametrize('faults', [
