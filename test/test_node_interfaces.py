@@ -185,6 +185,15 @@ def test_the_launch_file_remaps_the_clock_and_reads_shipped_files() -> None:
         assert f"'{name}'" in source and (REPO_ROOT / 'config' / name).is_file()
 
 
+def test_the_launch_file_hands_its_vehicle_to_every_node() -> None:
+    """vehicle_config:=<file> (e.g. the BlueROV2 Heavy's) reaches the three nodes (issue #29)."""
+    source = LAUNCH_FILE.read_text()
+    assert "vehicle = LaunchConfiguration('vehicle_config').perform(context)" in source
+    # One Node call, in the loop over the three nodes, carries it.
+    assert source.count('Node(') == 1 and 'for name in NODES:' in source
+    assert "parameters=[*files, {'vehicle_config': vehicle," in source
+
+
 # --- Goals at topic level -------------------------------------------------------------------
 
 def reliable_volatile():
