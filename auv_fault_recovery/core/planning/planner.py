@@ -56,7 +56,7 @@ from auv_fault_recovery.core.planning.search import differential_evolution, Prog
     SearchSettings
 from auv_fault_recovery.core.planning.seeding import reallocation_seed
 from auv_fault_recovery.core.sim import batched_rollout, command_noise, horizontal_rank, \
-    rollout_costs, RolloutSetup, tilt_and_depth_error
+    rollout_costs, RolloutSetup, tilt_and_depth_error, vertical_hold_limits
 import numpy as np
 
 
@@ -205,6 +205,8 @@ class RecoveryPlan:
             'predicted_final_error_m': self.predicted_final_error,
             'predicted_max_tilt_deg': self.predicted_attitude[0],
             'predicted_max_depth_error_m': self.predicted_attitude[1],
+            'vertical_hold': vertical_hold_limits(self.setup.vehicle, self.setup.faults) or
+            'depth held' + (', level' if self.setup.vehicle.attitude_hold.active else ''),
             'candidates': [c.as_row() for c in self.table.candidates],
             'alpha_sweep': [{'alpha': a, 'selected_rank': r} for a, r in self.table.alpha_sweep],
             'generations': self.generations,

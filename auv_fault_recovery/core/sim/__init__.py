@@ -31,5 +31,5 @@ __getattr__, __dir__, __all__ = lazy_face(__name__, {
                 'command_noise', 'batched_rollout'),
     'compiled_step': ('CompiledStep',),
     'evaluation': ('rollout_costs',),
-    'vertical_hold': ('tilt_and_depth_error',),
+    'vertical_hold': ('tilt_and_depth_error', 'vertical_hold_limits'),
 })

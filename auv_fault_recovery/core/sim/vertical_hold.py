@@ -120,3 +120,23 @@ def tilt_and_depth_error(states: np.ndarray, z_ref: float) -> tuple:
     tilt = np.degrees(np.abs(euler[..., :2]).max(axis=(-1, -2)))
     depth = np.abs(states[..., 2] - z_ref).max(axis=-1)
     return tilt, depth
+
+
+def vertical_hold_limits(vehicle: VehicleConfig, faults: FaultState) -> str:
+    """
+    Return what the vertical thrusters left give up, in words ('' when they hold everything).
+
+    The hold's priority (module docstring): depth first, then roll and pitch as far as the
+    thrusters left can. Said in the plan (recovery/plan's `vertical_hold`), so that an operator
+    knows, e.g., that with two verticals of four gone the vehicle keeps its depth and tilts.
+    """
+    controllable = faults.controllable()
+    group = [j for j in vehicle.indices_in_group('vertical') if controllable[j]]
+    if not group:
+        return 'no vertical thruster left: depth and attitude are left to buoyancy'
+    rows = VERTICAL_ROWS if vehicle.attitude_hold.active else VERTICAL_ROWS[:1]
+    wrench = vehicle.thruster_allocation[list(rows)][:, group]
+    if np.linalg.matrix_rank(wrench, tol=1e-9) == len(rows):
+        return ''
+    return (f'{len(group)} vertical thruster(s) left cannot hold depth, roll and pitch '
+            'together: depth first, roll and pitch as far as they can')

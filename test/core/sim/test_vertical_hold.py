@@ -142,3 +142,16 @@ def test_an_attitude_hold_keeps_the_heavy_level_where_none_did_not() -> None:
         tilts.append(np.degrees(np.abs(euler[:, :2]).max()))
     held, free = tilts
     assert held < 15.0 < free, tilts
+
+
+def test_the_hold_says_what_the_verticals_left_give_up() -> None:
+    from auv_fault_recovery.core.sim import vertical_hold_limits
+    index = HEAVY.thruster_names.index
+    assert vertical_hold_limits(HEAVY, FaultState.healthy(8)) == ''
+    # Three of four still hold depth, roll and pitch; two cannot: depth first.
+    assert vertical_hold_limits(HEAVY, FaultState.with_dead(8, [index('v_front_port')])) == ''
+    two = FaultState.with_dead(8, [index('v_front_starboard'), index('v_rear_port')])
+    assert 'depth first' in vertical_hold_limits(HEAVY, two)
+    # The Girona 500 holds only depth, which one heave thruster of two still does.
+    assert vertical_hold_limits(GIRONA, FaultState.with_dead(5, [2])) == ''
+    assert 'buoyancy' in vertical_hold_limits(GIRONA, FaultState.with_dead(5, [2, 3]))
