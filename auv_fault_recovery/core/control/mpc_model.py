@@ -244,6 +244,15 @@ class ReducedModel:
                          vertcat=lambda *a: np.array(a, dtype=float))
 
 
+# Surge and sway speed bound of the NLP for a vehicle with an attitude hold, m/s. The model
+# assumes it level; its verticals level it only as far as they can oppose the horizontal
+# thrusters' and the flow's (Munk) moments, which grow with the speed. Unbounded, the NMPC drove a
+# BlueROV2 Heavy with a vertical thruster failed at 0.8 m/s and rolled it past 90 deg in 6 of 32
+# flights of the reduced matrix (doc/results.md, 21 December 2026); 0.5 m/s is the nominal
+# controller's cruise (NominalGains.max_speed), which the re-allocation law flies at 12.7 deg.
+LEVEL_SPEED_LIMIT_MPS = 0.5
+
+
 def _build_solver(model: ReducedModel, settings: 'MpcSettings'):
     """Return the IPOPT solvers (cold, warm) and the bounds of the multiple-shooting NLP."""
     nz, nc, intervals = model.state_size, model.control_size, settings.intervals
@@ -299,10 +308,12 @@ def _build_solver(model: ReducedModel, settings: 'MpcSettings'):
             options['ipopt.max_wall_time'] = budget
             options['ipopt.max_cpu_time'] = budget
         solvers[name] = casadi.nlpsol(f'nmpc_{name}', 'ipopt', problem, options)
-    lower = np.concatenate([np.full(nz * (intervals + 1), -np.inf),
-                            np.tile(model.command_min, intervals)])
-    upper = np.concatenate([np.full(nz * (intervals + 1), np.inf),
-                            np.tile(model.command_max, intervals)])
+    speed = np.full((intervals + 1, nz), np.inf)
+    if model.vehicle.attitude_hold.active:
+        # Nodes 1.. (node 0 is the measured state, whatever its speed): surge and sway.
+        speed[1:, 3:5] = LEVEL_SPEED_LIMIT_MPS
+    lower = np.concatenate([-speed.ravel(), np.tile(model.command_min, intervals)])
+    upper = np.concatenate([speed.ravel(), np.tile(model.command_max, intervals)])
     return solvers, interval, lower, upper
 
 

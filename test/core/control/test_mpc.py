@@ -385,3 +385,22 @@ def test_the_node_budget_bounds_a_solve_by_cpu_and_wall_time(vehicle) -> None:
         assert node.solution is kept
     finally:
         node.close()
+
+
+def test_a_vehicle_that_levels_is_planned_no_faster_than_it_can_stay_level() -> None:
+    # The BlueROV2 Heavy (an attitude hold) with a vertical thruster dead: surge and sway
+    # bounded in the NLP from the first interval on; the same vehicle without the hold in its
+    # file is planned faster to the same far goal.
+    import dataclasses
+    from auv_fault_recovery.core.control.mpc_model import LEVEL_SPEED_LIMIT_MPS
+    from auv_fault_recovery.core.model import AttitudeHold, load_vehicle_config
+    from repo_paths import REPO_ROOT
+    heavy = load_vehicle_config(REPO_ROOT / 'config' / 'bluerov2_heavy.yaml')
+    speeds = []
+    for model in (heavy, dataclasses.replace(heavy, attitude_hold=AttitudeHold())):
+        controller = NmpcController(model, dead(model, 4), (0.0, 12.0, DEPTH), DEPTH, FAST)
+        report = controller.solve(0.0, start(model))
+        assert report.converged, report
+        speeds.append(float(np.abs(controller.solution.states[1:, 3:5]).max()))
+    assert speeds[0] <= LEVEL_SPEED_LIMIT_MPS + 1e-6
+    assert speeds[1] > LEVEL_SPEED_LIMIT_MPS + 0.1, speeds
