@@ -77,3 +77,21 @@ def test_the_reduced_matrix_flies_both_bundled_vehicles() -> None:
         mine = [s for s in specs if s.vehicle_name == vehicle]
         # Every scenario class (fault type x start x condition) on each vehicle.
         assert len({s.scenario_class for s in mine}) == 16, vehicle
+
+
+def test_thrusters_may_be_named_by_their_group() -> None:
+    data = two_vehicles(vehicles=[
+        {'vehicle': 'bluerov2_heavy.yaml', 'thrusters': ['vertical', 'h_front_port']}])
+    config = campaign_config_from_dict(data, NAMES)
+    names = [config.vehicle_thrusters[t] for t in config.thrusters]
+    assert names == ['v_front_starboard', 'v_front_port', 'v_rear_starboard', 'v_rear_port',
+                     'h_front_port']
+    # Without a vehicle key the group is the bundled Girona 500's.
+    plain = campaign_config_from_dict({k: v for k, v in two_vehicles().items()
+                                       if k != 'vehicles'} | {'thrusters': ['horizontal']},
+                                      NAMES)
+    assert plain.thrusters == (0, 1, 4)
+    with pytest.raises(ValueError, match='twice'):
+        campaign_config_from_dict(two_vehicles(vehicles=[
+            {'vehicle': 'bluerov2_heavy.yaml', 'thrusters': ['vertical', 'v_rear_port']}]),
+            NAMES)

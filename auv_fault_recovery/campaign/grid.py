@@ -35,7 +35,8 @@ condition x variant (recovery-parameter overrides) x seed x method, in that nest
                                      after it (0: the same step), e.g. {type: dead, also:
                                      [{thruster: sway, type: partial, value: 0.5, delay_s: 0}]};
                                      crossed with a thruster it already names, it is skipped
-  thrusters: [surge_port, 4]         names or indices of the vehicle's thrusters
+  thrusters: [surge_port, 4]         names or indices of the vehicle's thrusters, or a group
+                                     of its file (horizontal, vertical: each of the group's)
   starts: [cruising, rest]
   goals: [[3.0, 0.0], [0.0, 3.0]]    (x, y) m NED; the vehicle starts at (0, 0, 5) heading north
   conditions: {nominal: {}, mismatch: {damping_scale: 0.8, thrust_scale: 0.8,
@@ -289,6 +290,21 @@ def _thruster_index(value: Any, names: tuple) -> int:
                      f'{names}, got {value!r}')
 
 
+def _grid_thrusters(values: list, names: tuple, model) -> tuple:
+    """Return the grid's thruster indices: names, indices, or a group of the vehicle file."""
+    from auv_fault_recovery.core.model import load_default_vehicle, THRUSTER_GROUPS
+    indices = []
+    for value in values:
+        if isinstance(value, str) and value in THRUSTER_GROUPS and value not in names:
+            model = model or load_default_vehicle()
+            indices.extend(model.indices_in_group(value))
+        else:
+            indices.append(_thruster_index(value, names))
+    if len(set(indices)) != len(indices):
+        raise ValueError(f'campaign: thrusters name a thruster twice: {values}')
+    return tuple(indices)
+
+
 def _overrides(data: Any, where: str) -> tuple:
     if data is None:
         return ()
@@ -327,7 +343,7 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple,
                          f'{sorted(CONFIG_KEYS)})')
     if 'vehicles' in data:
         return _several_vehicles(data, thruster_names, folder)
-    vehicle = {}
+    vehicle, model = {}, None
     if 'vehicle' in data:
         from auv_fault_recovery.core.model import load_vehicle_config
         path = _vehicle_file(data['vehicle'], folder)
@@ -353,7 +369,7 @@ def campaign_config_from_dict(data: Any, thruster_names: tuple,
                          _number(other.get('delay_s', 0.0), 'delay_s')))
         faults.append(FaultSpec(str(item.get('type')),
                                 _number(item.get('value', 0.0), 'fault value'), tuple(also)))
-    thrusters = tuple(_thruster_index(t, thruster_names) for t in _list(data, 'thrusters'))
+    thrusters = _grid_thrusters(_list(data, 'thrusters'), thruster_names, model)
     starts = tuple(_list(data, 'starts', ['rest']))
     for start in starts:
         if start not in STARTS:
