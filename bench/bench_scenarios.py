@@ -33,6 +33,9 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
     core/recovery/closed_loop.py): within 0.2 m at T and, where the true fault set can hold
     a position, within 0.2 m over the last 5 s and below 0.05 m/s at T; the flights that
     cannot hold (stuck sway) are scored by the arrival (the per-class table says how many);
+  scenarios_upright_<method>: share of its flights whose largest |roll| or |pitch| from the
+    fault on stayed within 45 deg (report.UPRIGHT_TILT_DEG; the two criteria above score the
+    plane only);
   scenarios_cpu_s_p50_<method>: the whole flight's CPU of the method (every plan, solve and
     control command; the truth's simulation excluded), median over its flights;
   scenarios_final_error_p95_m_<method> (scenarios_final_error_p95_m_recovery,
@@ -133,6 +136,7 @@ def vehicle_lines(rows: list, vehicle: str) -> None:
         print(f'BENCH scenarios_success_held_{method}_{vehicle} {figures["success_held"]:.3f}')
         print(f'BENCH scenarios_final_error_p95_m_{method}_{vehicle} '
               f'{figures["final_error_p95_m"]:.3f}')
+        print(f'BENCH scenarios_upright_{method}_{vehicle} {figures["upright"]:.3f}')
     if 'recovery' in summary:
         print(f'BENCH scenarios_max_tilt_deg_p95_{vehicle} '
               f'{summary["recovery"]["max_tilt_deg_p95"]:.2f}')
@@ -205,6 +209,8 @@ def main() -> None:
     for method, figures in summary.items():
         print(f'BENCH scenarios_success_{method} {figures["success"]:.3f}')
         print(f'BENCH scenarios_success_held_{method} {figures["success_held"]:.3f}')
+    for method, figures in summary.items():
+        print(f'BENCH scenarios_upright_{method} {figures["upright"]:.3f}')
     for method, figures in summary.items():
         print(f'BENCH scenarios_cpu_s_p50_{method} {figures["cpu_p50_s"]:.2f}')
     for method, figures in summary.items():

@@ -98,3 +98,15 @@ def test_the_report_shows_the_tilt_and_depth_columns(tmp_path) -> None:
     plain = write_report([row('recovery', DEAD, None, None)], tmp_path / 'plain').read_text()
     assert '| tilt p95 (deg) | depth error p95 (m) |' in plain
     assert '## Tilt and depth' not in plain
+
+
+def test_the_upright_share_counts_the_flights_that_did_not_roll_over() -> None:
+    from auv_fault_recovery.campaign.report import UPRIGHT_TILT_DEG
+    rows = _rows() + [row('recovery', STUCK, 170.0, 1.0),
+                      row('recovery', STUCK, UPRIGHT_TILT_DEG, 0.1)]
+    summary = method_summary(rows)
+    # Nine flown recovery flights report a tilt; one rolled over (the infeasible row is not
+    # flown, the one exactly at the limit is upright).
+    assert summary['recovery']['upright'] == pytest.approx(8 / 9)
+    assert summary['reallocation']['upright'] == 1.0      # of the one that reports a tilt
+    assert np.isnan(method_summary([row('none', DEAD, None, None)])['none']['upright'])

@@ -49,6 +49,11 @@ WORST_COUNT = 10
 PREFERRED_ORDER = ('none', 'reallocation', 'top1', 'paper', 'paper_refined', 'recovery', 'mpc')
 RIVALS = ('reallocation', 'top1', 'paper', 'paper_refined')
 CRITERIA = ('reached', 'held')     # arrival at T; held (closed_loop.py's stricter criterion)
+# A flight whose largest |roll| or |pitch| from the fault on stays within this stayed upright
+# (issue #29): reached and held score the plane only, and a vehicle that rolled over on its way
+# (the unbounded NMPC on the BlueROV2, 179 deg) still counted as reached. 45 deg: ours, past
+# any attitude at which a vehicle's sensors and payload still do their job.
+UPRIGHT_TILT_DEG = 45.0
 
 
 def methods_of(rows) -> list:
@@ -106,6 +111,13 @@ def budgets_of(rows) -> dict:
     return {method: ' | '.join(texts) for method, texts in found.items()}
 
 
+def upright_share(rows) -> float:
+    """Return the share of the rows reporting a tilt that stayed within UPRIGHT_TILT_DEG."""
+    tilts = [as_float(row.get('max_tilt_deg', '')) for row in rows]
+    tilts = [t for t in tilts if math.isfinite(t)]
+    return sum(t <= UPRIGHT_TILT_DEG for t in tilts) / len(tilts) if tilts else math.nan
+
+
 def _percentile(values, q: float) -> float:
     """Return the q-th percentile of the finite values, NaN when there is none."""
     values = np.array([v for v in values if math.isfinite(v)])
@@ -144,6 +156,7 @@ def method_summary(rows) -> dict:
                 (as_float(row.get('max_tilt_deg', '')) for row in mine), 95),
             'depth_error_m_p95': _percentile(
                 (as_float(row.get('max_depth_error_m', '')) for row in mine), 95),
+            'upright': upright_share(mine),
             'budget': budgets.get(method, ''),
             'raised': sum(1 for row in rows if row['method'] == method and row['exception']),
             'infeasible': sum(1 for row in rows if row['method'] == method and
