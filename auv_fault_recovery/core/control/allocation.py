@@ -101,10 +101,9 @@ class PlanarAllocation:
         allocation = planar[:, columns] * gain[columns]
         self.allocation = allocation
         stuck = faults.stuck_mask()
-        self._reverse = None if vehicle.symmetric_thrust else vehicle.reverse_thrust[columns]
         stuck_thrust = np.where(stuck, gain * dynamics.thrust_from_rotor_speed(
-            np.nan_to_num(faults.stuck_values()), vehicle.max_thrust,
-            None if vehicle.symmetric_thrust else vehicle.reverse_thrust), 0.0)
+            np.nan_to_num(faults.stuck_values()), vehicle.max_thrust, vehicle.reverse_thrust),
+            0.0)
         self.stuck_wrench = planar @ stuck_thrust
         m = len(columns)
         self.position_map = np.zeros((m, 2))
@@ -205,13 +204,13 @@ class PlanarAllocation:
 
     def commands(self, thrust: np.ndarray) -> np.ndarray:
         """Return the commands of the columns that give healthy-equivalent thrusts phi."""
-        command = dynamics.command_for_thrust(thrust, self.max_thrust, self._reverse)
+        command = dynamics.command_for_thrust(thrust, self.max_thrust, self.reverse_thrust)
         return np.clip(command, self.command_min, self.command_max)
 
     def thrust(self, command: np.ndarray) -> np.ndarray:
         """Return the healthy-equivalent thrusts phi of the columns' commands (clipped)."""
         command = np.clip(command, self.command_min, self.command_max)
-        return dynamics.thrust_from_rotor_speed(command, self.max_thrust, self._reverse)
+        return dynamics.thrust_from_rotor_speed(command, self.max_thrust, self.reverse_thrust)
 
 
 def _fit(base: np.ndarray, step: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:

@@ -50,7 +50,7 @@ import math
 
 from auv_fault_recovery.core.model import dynamics, FaultState, VehicleConfig
 from auv_fault_recovery.core.model.validation import positive
-from auv_fault_recovery.core.sim.vertical_hold import vertical_demands
+from auv_fault_recovery.core.sim.vertical_hold import vertical_demands, vertical_wrench
 import numpy as np
 
 CONTROLLED_AXES = (0, 1, 2, 5)
@@ -58,7 +58,7 @@ CONTROLLED_AXES = (0, 1, 2, 5)
 AXIS_NAMES = ('surge', 'sway', 'heave', 'yaw')
 # And K (roll), M (pitch) for a vehicle with an attitude hold (VehicleConfig.attitude_hold):
 # its metacentric height does not level it, so the controller asks for zero roll and pitch too,
-# with the yaw loop's gains (issue #29).
+# with the vertical hold's PD moments (the module docstring; issue #29).
 ATTITUDE_AXES = (3, 4)
 ATTITUDE_NAMES = ('roll', 'pitch')
 
@@ -135,22 +135,21 @@ class NominalController:
             np.zeros((0, len(self._axes)))
 
         max_thrust = vehicle.max_thrust
-        self._reverse = None if vehicle.symmetric_thrust else vehicle.reverse_thrust
         # Force limits of each thruster at its command limits (f = T |c| c, T the forward or
         # the reverse thrust).
         self._force_min = -vehicle.reverse_thrust * vehicle.command_min ** 2
         self._force_max = max_thrust * vehicle.command_max ** 2
+        # The velocity loop runs on the four controlled axes; K and M, for a vehicle that
+        # levels, are the vertical hold's PD moments at the group's authority (wrench()).
         mass = np.diag(vehicle.mass_matrix)
-        self._mass = mass[list(self._axes)]
-        self._linear_damping = np.asarray(vehicle.linear_damping)[list(self._axes)]
-        self._quadratic_damping = np.asarray(vehicle.quadratic_damping)[list(self._axes)]
-        self._loop_gains = np.array([self.gains.velocity_gain] * 3 + [self.gains.yaw_rate_gain] *
-                                    (3 if self._levels else 1))
+        self._mass = mass[list(CONTROLLED_AXES)]
+        self._linear_damping = np.asarray(vehicle.linear_damping)[list(CONTROLLED_AXES)]
+        self._quadratic_damping = np.asarray(vehicle.quadratic_damping)[list(CONTROLLED_AXES)]
+        self._loop_gains = np.array([self.gains.velocity_gain] * 3 + [self.gains.yaw_rate_gain])
         if self._levels:
             vertical = [j for j in vehicle.indices_in_group('vertical') if self.usable_mask[j]]
-            mean_thrust = 0.5 * (vehicle.max_thrust + vehicle.reverse_thrust)
-            rows = vehicle.thruster_allocation[list(ATTITUDE_AXES)][:, vertical]
-            self._attitude_authority = np.abs(rows * (gain * mean_thrust)[vertical]).sum(axis=1)
+            self._attitude_authority = np.abs(vertical_wrench(vehicle, vertical, gain)[1:]).sum(
+                axis=1)
         self._held_heading: float | None = None
 
     @classmethod
@@ -223,10 +222,7 @@ class NominalController:
                                  g.max_vertical_speed))
         yaw_rate = float(np.clip(g.heading_gain * heading_error, -g.max_yaw_rate,
                                  g.max_yaw_rate))
-        if not self._levels:
-            return np.array([horizontal[0], horizontal[1], vertical, yaw_rate])
-        # Level: zero roll and pitch rates; wrench() asks for the vertical hold's PD moments.
-        return np.array([horizontal[0], horizontal[1], vertical, yaw_rate, 0.0, 0.0])
+        return np.array([horizontal[0], horizontal[1], vertical, yaw_rate])
 
     def wrench(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """
@@ -237,13 +233,13 @@ class NominalController:
         state, goal = self._check(state, goal)
         rotation = self._rotation(state)
         desired = self._desired_velocity(state, goal, rotation)
-        nu = state[dynamics.STATE_VELOCITY][list(self._axes)]
+        nu = state[dynamics.STATE_VELOCITY][list(CONTROLLED_AXES)]
         tau = self._mass * self._loop_gains * (desired - nu) + \
             (self._linear_damping + self._quadratic_damping * np.abs(desired)) * desired + \
             self._restoring(rotation)
         if self._levels:
-            demands = vertical_demands(self.vehicle, state, goal[2])[1:]
-            tau[len(CONTROLLED_AXES):] = self._attitude_authority * demands
+            moments = self._attitude_authority * vertical_demands(self.vehicle, state, goal[2])[1:]
+            tau = np.concatenate([tau, moments])
         return np.where(self._reachable, tau, 0.0)
 
     def _restoring(self, rotation: np.ndarray) -> np.ndarray:
@@ -254,9 +250,6 @@ class NominalController:
         r_g, r_b = self.vehicle.center_of_gravity, self.vehicle.center_of_buoyancy
         yaw_moment = r_g[0] * f_g[1] - r_g[1] * f_g[0] + r_b[0] * f_b[1] - r_b[1] * f_b[0]
         force = f_g + f_b
-        if self._levels:
-            # Roll and pitch: the loop levels the vehicle against its restoring moment.
-            return -np.array([force[0], force[1], force[2], yaw_moment, 0.0, 0.0])
         return -np.array([force[0], force[1], force[2], yaw_moment])
 
     def allocate(self, wrench: np.ndarray) -> np.ndarray:
@@ -268,7 +261,8 @@ class NominalController:
         forces = np.zeros(self.vehicle.thruster_count)
         forces[self._columns] = self._pinv @ np.where(self._reachable, wrench, 0.0)
         forces = np.clip(forces, self._force_min, self._force_max)
-        command = dynamics.command_for_thrust(forces, self.vehicle.max_thrust, self._reverse)
+        command = dynamics.command_for_thrust(forces, self.vehicle.max_thrust,
+                                              self.vehicle.reverse_thrust)
         command = np.clip(command, self.vehicle.command_min, self.vehicle.command_max)
         return np.where(self.usable_mask, command, 0.0)
 

@@ -455,9 +455,9 @@ class FaultDetector:
             self._restarts += dt is not None
             if dt is None or dt < 0.0:
                 self._last_evidence = np.full(self._n, time)
-            level = np.abs(measured_n) / np.where(measured_n >= 0.0, 1.0, self._reverse_ratio)
-            self._rotor = np.clip(np.sign(measured_n) * np.sqrt(level),
-                                  self._command_min, self._command_max)
+            self._rotor = np.clip(
+                dynamics.command_for_thrust(measured_n, 1.0, self._reverse_ratio),
+                self._command_min, self._command_max)
             self._expected = dynamics.thrust_from_rotor_speed(self._rotor, 1.0,
                                                               self._reverse_ratio)
             self._measured = measured_n.copy()

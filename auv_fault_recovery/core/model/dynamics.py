@@ -214,8 +214,8 @@ def thrust_from_rotor_speed(rotor_speed: np.ndarray, max_thrust: np.ndarray,
     Return thrust = T |s| s: the quadratic propeller law c_t |n| n, normalised.
 
     T is max_thrust for s >= 0 and reverse_thrust (default: max_thrust) for s < 0: a propeller
-    pushes less in reverse. Evaluated as T |s| s in that order, so that a symmetric thruster
-    gives the same bits as before the reverse limit existed.
+    pushes less in reverse. Evaluated as T |s| s in that order, so that equal limits give the
+    same bits as the symmetric law.
     """
     if reverse_thrust is None:
         return max_thrust * np.abs(rotor_speed) * rotor_speed

@@ -194,6 +194,7 @@ class RecoveryPlan:
 
     def summary(self) -> dict:
         """Return a JSON-friendly summary: selection, tables, timings."""
+        tilt, depth_error = self.predicted_attitude
         summary = {
             'strategy': self.strategy,
             'strategy_label': self.strategy_label or f'policy {self.selected_rank}',
@@ -203,8 +204,8 @@ class RecoveryPlan:
             'theta': self.theta.tolist(),
             'candidate_thetas': self.candidate_thetas.tolist(),
             'predicted_final_error_m': self.predicted_final_error,
-            'predicted_max_tilt_deg': self.predicted_attitude[0],
-            'predicted_max_depth_error_m': self.predicted_attitude[1],
+            'predicted_max_tilt_deg': tilt,
+            'predicted_max_depth_error_m': depth_error,
             'vertical_hold': vertical_hold_limits(self.setup.vehicle, self.setup.faults) or
             'depth held' + (', level' if self.setup.vehicle.attitude_hold.active else ''),
             'candidates': [c.as_row() for c in self.table.candidates],

@@ -46,11 +46,10 @@ def _build_rollout(passes_digest: int):
     @numba.njit(nogil=True, cache=True, error_model='numpy', fastmath=FASTMATH)
     def rollout_kernel(start, thetas_t, features, roles, param_offset, vertical_gain, command_lo,
                        command_hi, stuck, stuck_value, thrust_gain, reverse_gain, lag,
-                       allocation_t, m_rb,
-                       added_mass, lin, quad, net_weight, moment_arm, kp, kd, attitude_gain,
-                       attitude, dt, target,
-                       target_velocity, velocity_weight, tolerance, noise, has_noise,
-                       thrust_scale, added_mass_scale, damping_scale, current_ned, record,
+                       allocation_t, m_rb, added_mass, lin, quad, net_weight, moment_arm, kp, kd,
+                       attitude_gain, attitude, dt, target, target_velocity, velocity_weight,
+                       tolerance, noise, has_noise, thrust_scale, added_mass_scale,
+                       damping_scale, current_ned, record,
                        recorded_states, recorded_commands, out_cost, out_time, out_final):
         if passes_digest == 0:        # never: keeps the digest in the closure (cache key)
             return
@@ -325,8 +324,7 @@ def run(setup: RolloutSetup, thetas: np.ndarray, noise: np.ndarray | None, recor
     _rollout(np.array(setup.start), np.ascontiguousarray(thetas.T), c['features'], c['roles'],
              c['param_offset'], c['vertical_gain'], c['command_lo'], c['command_hi'],
              c['stuck'], c['stuck_value'], c['thrust_gain'], c['reverse_gain'], c['lag'],
-             c['allocation_t'],
-             c['m_rb'], c['added_mass'], c['lin'], c['quad'], c['net_weight'],
+             c['allocation_t'], c['m_rb'], c['added_mass'], c['lin'], c['quad'], c['net_weight'],
              c['moment_arm'], c['kp'], c['kd'], c['attitude_gain'], c['attitude'], setup.dt,
              np.array(setup.target), np.array(setup.target_velocity),
              setup.velocity_weight, setup.tolerance, noise_rows, noise is not None,

@@ -83,8 +83,7 @@ def thruster_forces(vehicle: VehicleConfig, faults: FaultState,
                     rotor_speeds: np.ndarray) -> np.ndarray:
     """Return each thruster's thrust (N) at the given rotor speeds, faults applied."""
     return faults.thrust_gain() * dynamics.thrust_from_rotor_speed(
-        np.asarray(rotor_speeds, dtype=float), vehicle.max_thrust,
-        None if vehicle.symmetric_thrust else vehicle.reverse_thrust)
+        np.asarray(rotor_speeds, dtype=float), vehicle.max_thrust, vehicle.reverse_thrust)
 
 
 def saturate(vehicle: VehicleConfig, faults: FaultState, command: np.ndarray) -> np.ndarray:

@@ -54,6 +54,19 @@ def depth_signs(vehicle: VehicleConfig, faults: FaultState) -> np.ndarray:
                      for t, inverted in zip(vehicle.thrusters, faults.inverted)])
 
 
+def vertical_wrench(vehicle: VehicleConfig, group: list, thrust_gain: np.ndarray) -> np.ndarray:
+    """
+    Return the (Z, K, M) wrench per unit command of the vertical thrusters `group`, (3, m).
+
+    thrust_gain (n,): each thruster's known gain (fault efficiency, negative when inverted).
+    The hold is linear in the commands, the thrust is not: a thruster's mean of its forward
+    and reverse thrust is its authority here.
+    """
+    mean_thrust = 0.5 * (vehicle.max_thrust + vehicle.reverse_thrust)
+    return vehicle.thruster_allocation[list(VERTICAL_ROWS)][:, group] * \
+        (np.asarray(thrust_gain) * mean_thrust)[group]
+
+
 def vertical_gains(vehicle: VehicleConfig, faults: FaultState) -> np.ndarray:
     """Return G (n, 3): each thruster's command per unit depth, roll and pitch demand."""
     key = (id(vehicle), faults)
@@ -68,11 +81,7 @@ def vertical_gains(vehicle: VehicleConfig, faults: FaultState) -> np.ndarray:
     if not vehicle.attitude_hold.active:
         gains[group, 0] = signs[group]
     elif group:
-        # The law is linear in the commands, the thrust is not: a thruster's mean of its
-        # forward and reverse thrust is its authority for the allocation.
-        mean_thrust = 0.5 * (vehicle.max_thrust + vehicle.reverse_thrust)
-        wrench = vehicle.thruster_allocation[list(VERTICAL_ROWS)][:, group] * \
-            (faults.thrust_gain() * mean_thrust)[group]
+        wrench = vertical_wrench(vehicle, group, faults.thrust_gain())
         heave = float(wrench[0] @ signs[group])
         demand = np.diag([heave, np.abs(wrench[1]).sum(), np.abs(wrench[2]).sum()])
         weight = np.diag([HEAVE_PRIORITY, 1.0, 1.0])
