@@ -20,6 +20,9 @@ from auv_fault_recovery.core.model import dynamics, FaultState, VehicleConfig
 from auv_fault_recovery.core.sim import simulate_step
 import numpy as np
 
+# Kernel against scalar reference: what the two paths' rounding (fastmath) leaves.
+KERNEL_TOLERANCE = {'rtol': 1e-9, 'atol': 1e-9}
+
 # Thruster order of the bundled config (config/girona500.yaml).
 SURGE_PORT, SURGE_STARBOARD, HEAVE_BOW, HEAVE_STERN, SWAY = range(5)
 
@@ -67,3 +70,25 @@ def mechanical_energy(vehicle: VehicleConfig, state: np.ndarray) -> float:
     z_b = state[2] + (rotation @ np.array(vehicle.center_of_buoyancy))[2]
     kinetic = 0.5 * nu @ vehicle.mass_matrix @ nu
     return float(kinetic - vehicle.weight * z_g + vehicle.buoyancy * z_b)
+
+
+def assert_open_loop_kernel_is_the_reference(setup, thetas: np.ndarray, noise: np.ndarray):
+    """Assert the batched rollout's states, commands and costs are the scalar reference's."""
+    from auv_fault_recovery.core.sim import batched_rollout, reference_rollout
+    batched = batched_rollout(setup, thetas, noise, record=True)
+    for i in range(len(thetas)):
+        reference = reference_rollout(setup, thetas[i], noise[i])
+        np.testing.assert_allclose(batched.states[i], reference.states, **KERNEL_TOLERANCE)
+        np.testing.assert_allclose(batched.commands[i], reference.commands, **KERNEL_TOLERANCE)
+        np.testing.assert_allclose(batched.cost[i], reference.cost, **KERNEL_TOLERANCE)
+    return batched
+
+
+def assert_feedback_kernel_is_the_reference(setup, law, noise: np.ndarray) -> None:
+    """Assert the batched feedback rollout's states are the scalar reference's, run by run."""
+    from auv_fault_recovery.core.control import batched_feedback_rollout, \
+        feedback_reference_rollout
+    batched = batched_feedback_rollout(setup, law, noise, record=True)
+    for i in range(len(noise)):
+        reference = feedback_reference_rollout(setup, law, noise[i])
+        np.testing.assert_allclose(batched.states[i], reference.states, **KERNEL_TOLERANCE)

@@ -18,21 +18,23 @@ import copy
 import dataclasses
 import math
 
-from auv_fault_recovery.core.control import batched_feedback_rollout, \
-    feedback_reference_rollout, NominalController, PlanarAllocation, ReallocationFeedback
+from auv_fault_recovery.core.control import NominalController, PlanarAllocation, \
+    ReallocationFeedback
 from auv_fault_recovery.core.model import dynamics, FaultState, load_default_vehicle, \
     load_vehicle_config, vehicle_config_from_dict
 from auv_fault_recovery.core.sim import batched_rollout, command_noise, CompiledStep, \
-    initial_state, reference_rollout, RolloutSetup, simulate_step
+    initial_state, RolloutSetup, simulate_step
 import numpy as np
 import pytest
 from repo_paths import REPO_ROOT
 import yaml
 
+from ..helpers import assert_feedback_kernel_is_the_reference, \
+    assert_open_loop_kernel_is_the_reference, KERNEL_TOLERANCE
+
 GIRONA = load_default_vehicle()
 HEAVY_FILE = REPO_ROOT / 'config' / 'bluerov2_heavy.yaml'
 FORWARD, REVERSE = 51.5, 40.2       # N, a T200 at 16 V (the vehicle file's source)
-TOLERANCE = {'rtol': 1e-9, 'atol': 1e-9}
 
 
 def with_thrust(vehicle, forward: float, reverse: float):
@@ -105,12 +107,8 @@ def test_the_open_loop_kernel_flies_asymmetric_thrust_as_the_reference(faults) -
     rng = np.random.default_rng(11)
     bounds = setup.parameter_bounds()
     thetas = rng.uniform(bounds[:, 0], bounds[:, 1], (3, setup.parameter_count))
-    noise = command_noise(setup, 3, 0.05, 2)
-    batched = batched_rollout(setup, thetas, noise, record=True)
-    for i in range(3):
-        reference = reference_rollout(setup, thetas[i], noise[i])
-        np.testing.assert_allclose(batched.states[i], reference.states, **TOLERANCE)
-        np.testing.assert_allclose(batched.cost[i], reference.cost, **TOLERANCE)
+    batched = assert_open_loop_kernel_is_the_reference(setup, thetas,
+                                                       command_noise(setup, 3, 0.05, 2))
     # Both directions were flown: the reverse limit was exercised.
     commands = batched.commands
     assert commands.min() < -0.3 and commands.max() > 0.3
@@ -141,7 +139,7 @@ def test_the_compiled_step_equals_the_scalar_step() -> None:
     commands = np.array([0.7, -0.9, 0.4, 0.0, -0.6, 0.3, -0.2, 1.0])
     expected = simulate_step(HEAVY, faults, state, commands, 0.05)
     np.testing.assert_allclose(CompiledStep(HEAVY, faults).step(state, commands, 0.05),
-                               expected, **TOLERANCE)
+                               expected, **KERNEL_TOLERANCE)
 
 
 def test_the_feedback_kernel_flies_asymmetric_thrust_as_the_reference() -> None:
@@ -149,11 +147,7 @@ def test_the_feedback_kernel_flies_asymmetric_thrust_as_the_reference() -> None:
     start = initial_state(HEAVY, position=(0.0, 0.0, 2.0))
     setup = RolloutSetup(HEAVY, faults, tuple(start), (-2.0, 1.5), horizon=8.0)
     law = ReallocationFeedback(HEAVY, faults, (-2.0, 1.5, 2.0), 2.0)
-    noise = command_noise(setup, 2, 0.05, 9)
-    batched = batched_feedback_rollout(setup, law, noise, record=True)
-    for i in range(2):
-        reference = feedback_reference_rollout(setup, law, noise[i])
-        np.testing.assert_allclose(batched.states[i], reference.states, **TOLERANCE)
+    assert_feedback_kernel_is_the_reference(setup, law, command_noise(setup, 2, 0.05, 9))
 
 
 def test_the_planar_allocation_inverts_each_direction_with_its_own_limit() -> None:

@@ -16,20 +16,21 @@
 
 import math
 
-from auv_fault_recovery.core.control import batched_feedback_rollout, \
-    feedback_reference_rollout, ReallocationFeedback
+from auv_fault_recovery.core.control import ReallocationFeedback
 from auv_fault_recovery.core.model import dynamics, FaultState, load_default_vehicle, \
     load_vehicle_config
 from auv_fault_recovery.core.sim import batched_rollout, command_noise, depth_hold_law, \
-    initial_state, reference_rollout, RolloutSetup
+    initial_state, RolloutSetup
 from auv_fault_recovery.core.sim.vertical_hold import depth_signs, vertical_gains, VERTICAL_ROWS
 import numpy as np
 import pytest
 from repo_paths import REPO_ROOT
 
+from ..helpers import assert_feedback_kernel_is_the_reference, \
+    assert_open_loop_kernel_is_the_reference
+
 GIRONA = load_default_vehicle()
 HEAVY = load_vehicle_config(REPO_ROOT / 'config' / 'bluerov2_heavy.yaml')
-TOLERANCE = {'rtol': 1e-9, 'atol': 1e-9}
 
 
 def tilted_state(vehicle, roll_deg: float = 8.0, pitch_deg: float = -5.0) -> np.ndarray:
@@ -106,23 +107,14 @@ def test_the_open_loop_kernel_flies_the_attitude_hold_as_the_reference(faults) -
     rng = np.random.default_rng(3)
     bounds = setup.parameter_bounds()
     thetas = 1.5 * rng.uniform(bounds[:, 0], bounds[:, 1], (3, setup.parameter_count))
-    noise = command_noise(setup, 3, 0.05, 7)
-    batched = batched_rollout(setup, thetas, noise, record=True)
-    for i in range(3):
-        reference = reference_rollout(setup, thetas[i], noise[i])
-        np.testing.assert_allclose(batched.states[i], reference.states, **TOLERANCE)
-        np.testing.assert_allclose(batched.commands[i], reference.commands, **TOLERANCE)
+    assert_open_loop_kernel_is_the_reference(setup, thetas, command_noise(setup, 3, 0.05, 7))
 
 
 def test_the_feedback_kernel_flies_the_attitude_hold_as_the_reference() -> None:
     faults = FaultState.with_dead(8, [2])
     setup = RolloutSetup(HEAVY, faults, tuple(tilted_state(HEAVY)), (2.0, 1.0), horizon=6.0)
     law = ReallocationFeedback(HEAVY, faults, (2.0, 1.0, 2.0), 2.0)
-    noise = command_noise(setup, 2, 0.05, 5)
-    batched = batched_feedback_rollout(setup, law, noise, record=True)
-    for i in range(2):
-        reference = feedback_reference_rollout(setup, law, noise[i])
-        np.testing.assert_allclose(batched.states[i], reference.states, **TOLERANCE)
+    assert_feedback_kernel_is_the_reference(setup, law, command_noise(setup, 2, 0.05, 5))
 
 
 def test_an_attitude_hold_keeps_the_heavy_level_where_none_did_not() -> None:
