@@ -19,8 +19,9 @@ config/campaign_double_faults.yaml (28 scenarios, re-allocation and the recovery
 BlueROV2 Heavy's config/campaign_double_faults_bluerov2.yaml, flown as bench_scenarios flies its
 matrix (core/recovery/closed_loop.py, Dask LocalCluster). BENCH lines (the BlueROV2's end in
 _bluerov2_heavy):
-  scenarios_success_<method>_double_faults, scenarios_success_held_<method>_double_faults:
-    share of the feasible scenarios reached at T (held: and held where the set can hold);
+  scenarios_success_<method>_double_faults, scenarios_success_held_<method>_double_faults
+    (scenarios_success_recovery_double_faults, scenarios_success_reallocation_double_faults,
+    ...): share of the feasible scenarios reached at T (held: and held where the set can hold);
   scenarios_infeasible_double_faults: scenarios whose fault set leaves the plane unsteerable;
   scenarios_infeasible_reported: of those, the recovery flights that said so (failed with an
     'infeasible' reason naming the lost directions and the fallback flown); the target is all

@@ -42,7 +42,8 @@ BENCH lines, over the scenarios the flight marks feasible (the infeasible are co
     scenarios_final_error_p95_m_mpc, ...);
   scenarios_success_<method>_<vehicle>, scenarios_success_held_<method>_<vehicle>,
     scenarios_final_error_p95_m_<method>_<vehicle> (e.g. scenarios_success_recovery_girona500,
-    scenarios_success_recovery_bluerov2_heavy): every method's figures over one vehicle's
+    scenarios_success_recovery_bluerov2_heavy, scenarios_final_error_p95_m_recovery_girona500,
+    scenarios_final_error_p95_m_recovery_bluerov2_heavy): every method's figures over one vehicle's
     flights (the campaign's `vehicle` or `vehicles`; the Girona 500, girona500, by default),
     with scenarios_worst_class_margin_<vehicle>, _held_<vehicle>, and
     scenarios_max_tilt_deg_p95_<vehicle>, scenarios_depth_error_m_p95_<vehicle>;
