@@ -14,6 +14,7 @@
 
 """Small helpers shared by the core tests (no ROS)."""
 
+import math
 from typing import Callable
 
 from auv_fault_recovery.core.model import dynamics, FaultState, VehicleConfig
@@ -92,3 +93,18 @@ def assert_feedback_kernel_is_the_reference(setup, law, noise: np.ndarray) -> No
     for i in range(len(noise)):
         reference = feedback_reference_rollout(setup, law, noise[i])
         np.testing.assert_allclose(batched.states[i], reference.states, **KERNEL_TOLERANCE)
+
+
+def smooth_commands(vehicle: VehicleConfig, seed: int, low: float = 0.3,
+                    signs: np.ndarray | None = None) -> Callable[[float], np.ndarray]:
+    """Return c(t): every thruster between `low` and its limit, varying smoothly, fixed sign."""
+    n = vehicle.thruster_count
+    rng = np.random.default_rng(seed)
+    sign = rng.choice([-1.0, 1.0], n) if signs is None else np.asarray(signs, dtype=float)
+    limit = np.where(sign > 0, vehicle.command_max, -vehicle.command_min)
+    omega = rng.uniform(0.5, 1.5, n)
+    phase = rng.uniform(0.0, 2.0 * math.pi, n)
+
+    def command(t: float) -> np.ndarray:
+        return sign * (low + (limit - low) * (0.5 + 0.5 * np.sin(omega * t + phase)))
+    return command

@@ -35,6 +35,8 @@ import numpy as np
 import pytest
 from repo_paths import REPO_ROOT
 
+from ..helpers import smooth_commands
+
 DT = 0.02              # s, the mock vehicle's 50 Hz
 THRUST_NOISE = 1.0     # N, the mock vehicle's thrust_noise_std
 COMMAND_NOISE = 0.02   # the mock vehicle's command_noise_std
@@ -62,21 +64,6 @@ def bluerov2() -> VehicleConfig:
 def sized(request, vehicle: VehicleConfig) -> VehicleConfig:
     """Return the Girona 500 as it is (90 N thrusters) and with 40.2 N ones."""
     return vehicle if request.param == '90 N' else with_thrust(vehicle, 40.2, 40.2)
-
-
-def smooth_commands(vehicle: VehicleConfig, seed: int, low: float,
-                    signs: np.ndarray | None = None) -> Callable[[float], np.ndarray]:
-    """Return c(t): every thruster between `low` and its limit, varying smoothly, fixed sign."""
-    n = vehicle.thruster_count
-    rng = np.random.default_rng(seed)
-    sign = rng.choice([-1.0, 1.0], n) if signs is None else np.asarray(signs, dtype=float)
-    limit = np.where(sign > 0, vehicle.command_max, -vehicle.command_min)
-    omega = rng.uniform(0.5, 1.5, n)
-    phase = rng.uniform(0.0, 2.0 * math.pi, n)
-
-    def command(t: float) -> np.ndarray:
-        return sign * (low + (limit - low) * (0.5 + 0.5 * np.sin(omega * t + phase)))
-    return command
 
 
 def wandering_commands(vehicle: VehicleConfig, seed: int) -> Callable[[float], np.ndarray]:

@@ -30,25 +30,13 @@ from auv_fault_recovery.core.sim import saturate, thruster_forces
 import numpy as np
 import pytest
 
+from ..helpers import smooth_commands
+
 DT = 0.02              # s, the mock vehicle's 50 Hz
 THRUST_NOISE = 1.0     # N, the mock vehicle's thrust_noise_std
 COMMAND_NOISE = 0.02   # the mock vehicle's command_noise_std
 N = 5
 FAULT_START = 5.0      # s
-
-
-def smooth_commands(vehicle: VehicleConfig, seed: int, low: float = 0.3,
-                    signs: np.ndarray | None = None) -> Callable[[float], np.ndarray]:
-    """Return c(t): every thruster between `low` and its limit, varying smoothly, fixed sign."""
-    rng = np.random.default_rng(seed)
-    sign = rng.choice([-1.0, 1.0], N) if signs is None else np.asarray(signs, dtype=float)
-    limit = np.where(sign > 0, vehicle.command_max, -vehicle.command_min)
-    omega = rng.uniform(0.5, 1.5, N)
-    phase = rng.uniform(0.0, 2.0 * math.pi, N)
-
-    def command(t: float) -> np.ndarray:
-        return sign * (low + (limit - low) * (0.5 + 0.5 * np.sin(omega * t + phase)))
-    return command
 
 
 def wandering_commands(vehicle: VehicleConfig, seed: int) -> Callable[[float], np.ndarray]:
